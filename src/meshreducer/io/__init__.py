@@ -1,0 +1,64 @@
+"""Readers and writers, dispatched by file extension (case-insensitively: ``.SMD`` is common).
+
+Each format module offers ``read(path) -> Model`` and ``write(model, path, **options)``; this module
+adds the one table of formats and the checks every format shares (missing file, unknown extension).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from os import PathLike
+from pathlib import Path
+
+from ..errors import MeshFormatError
+from ..model import Animation, Model
+from . import obj, smd
+
+Reader = Callable[[Path], Model]
+Writer = Callable[..., None]
+
+FORMATS: dict[str, tuple[str, Reader, Writer]] = {
+    ".obj": ("obj", obj.read, obj.write),
+    ".smd": ("smd", smd.read, smd.write),
+}
+
+
+def _format(path: Path) -> tuple[str, Reader, Writer]:
+    try:
+        return FORMATS[path.suffix.lower()]
+    except KeyError:
+        known = ", ".join(sorted(FORMATS))
+        raise MeshFormatError(f"unknown file type {path.suffix!r} (known: {known})", path) from None
+
+
+def _existing(path: str | PathLike[str]) -> Path:
+    p = Path(path)
+    if not p.is_file():
+        raise MeshFormatError("no such file" if not p.exists() else "not a file", p)
+    return p
+
+
+def load(path: str | PathLike[str], animations: Iterable[str | PathLike[str]] = ()) -> Model:
+    """Read a model; attach animation SMDs to its skeleton, matching bones by name."""
+    p = Path(path)
+    _, reader, _ = _format(p)
+    model = reader(_existing(p))
+    anims = [load_animation(a) for a in animations]
+    if anims:
+        model.add_animations(anims)
+    return model
+
+
+def load_animation(path: str | PathLike[str]) -> Animation:
+    """Read the skeleton frames of an SMD (animation or reference) as an `Animation` named after the file."""
+    p = Path(path)
+    if p.suffix.lower() != ".smd":
+        raise MeshFormatError("animations are read from .smd files", p)
+    return smd.read_animation(_existing(p))
+
+
+def save(model: Model, path: str | PathLike[str], **options) -> None:
+    """Write `model`; the format comes from the extension. The write is atomic (temporary file + rename)."""
+    p = Path(path)
+    _, _, writer = _format(p)
+    writer(model, p, **options)

@@ -1,0 +1,1 @@
+"""Mesh simplification: quadric edge collapse (default) and the original shortest-edge method."""
