@@ -1,0 +1,248 @@
+"""Wavefront MTL material libraries: read `newmtl`, `Kd`, `map_Kd` (and the `mmap_Kd` real exporters
+write), find texture files the way artists' folders need it, write them back.
+
+Texture statements carry options before the file name, and some exporters (Maya's `bump X.png -bm 1`)
+put them after it; each option has a known number of arguments, so whatever is left is the file name,
+spaces included. Texture files are looked up relative to the MTL file, case-insensitively, with
+Windows backslashes, and finally by their base name alone.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+from ..model import Material
+
+log = logging.getLogger(__name__)
+
+# option -> (arguments always taken, most arguments: the extra ones only while they are numbers)
+TEXTURE_OPTIONS: dict[str, tuple[int, int]] = {
+    "-blendu": (1, 1),  # on | off
+    "-blendv": (1, 1),  # on | off
+    "-bm": (1, 1),  # bump multiplier
+    "-boost": (1, 1),  # mip-map sharpness
+    "-cc": (1, 1),  # colour correction on | off
+    "-clamp": (1, 1),  # on | off
+    "-imfchan": (1, 1),  # r | g | b | m | l | z
+    "-mm": (1, 2),  # base [gain]
+    "-o": (1, 3),  # origin offset u [v [w]]
+    "-s": (1, 3),  # scale u [v [w]]
+    "-t": (1, 3),  # turbulence u [v [w]]
+    "-texres": (1, 1),  # resolution
+    "-type": (1, 1),  # sphere | cube_top | ... (reflection maps)
+}
+
+DIFFUSE_MAPS = ("map_kd", "mmap_kd")  # the second is a misspelling Maya exports write
+
+_TOKEN = re.compile(r"\S+")
+
+
+def decode_text(raw: bytes, where: str) -> str:
+    """UTF-8, or Latin-1 (with a warning) for the Windows code pages old exporters wrote names in."""
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError:
+        log.warning("%s: not UTF-8 text; read as Latin-1", where)
+        return raw.decode("latin-1")
+
+
+def _is_number(token: str) -> bool:
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
+
+
+def split_texture_statement(arguments: str) -> tuple[str, dict[str, list[str]]]:
+    """(file name, options) of the arguments of a `map_*`/`bump` statement, options before or after."""
+    tokens = list(_TOKEN.finditer(arguments))
+    options: dict[str, list[str]] = {}
+    name_spans: list[tuple[int, int]] = []
+    i = 0
+    while i < len(tokens):
+        word = tokens[i].group()
+        arity = TEXTURE_OPTIONS.get(word.lower())
+        if arity is None:
+            name_spans.append(tokens[i].span())
+            i += 1
+            continue
+        least, most = arity
+        args = [t.group() for t in tokens[i + 1 : i + 1 + least]]
+        j = i + 1 + len(args)
+        while len(args) < most and j < len(tokens) and _is_number(tokens[j].group()):
+            args.append(tokens[j].group())
+            j += 1
+        options[word.lower()] = args
+        i = j
+    if not name_spans:
+        return "", options
+    return arguments[name_spans[0][0] : name_spans[-1][1]], options
+
+
+def _child_case_insensitive(folder: Path, name: str) -> Path | None:
+    exact = folder / name
+    if exact.exists() or name in ("", ".", ".."):
+        return exact
+    try:
+        entries = os.listdir(folder)
+    except OSError:
+        return None
+    low = name.lower()
+    for entry in entries:
+        if entry.lower() == low:
+            return folder / entry
+    return None
+
+
+def _walk_case_insensitive(start: Path, parts: Sequence[str]) -> Path | None:
+    current = start
+    for part in parts:
+        found = _child_case_insensitive(current, part)
+        if found is None:
+            return None
+        current = found
+    return current if current.is_file() else None
+
+
+def find_file(name: str, folders: Iterable[Path]) -> Path | None:
+    """The existing file a material file or texture `name` means, looked up from `folders` in turn:
+    as written, then case-insensitively, then by its base name alone. An absolute, normalised path,
+    or None when nothing matches."""
+    found = _find_file(name, folders)
+    return None if found is None else Path(os.path.abspath(found))
+
+
+def _find_file(name: str, folders: Iterable[Path]) -> Path | None:
+    cleaned = name.strip().strip('"').replace("\\", "/")
+    if not cleaned:
+        return None
+    as_path = Path(cleaned)
+    folders = list(folders)
+    if as_path.is_absolute():
+        if as_path.is_file():
+            return as_path
+        found = _walk_case_insensitive(Path(as_path.anchor), as_path.parts[1:])
+        if found is not None:
+            return found
+    else:
+        parts = [p for p in cleaned.split("/") if p]
+        for folder in folders:
+            found = _walk_case_insensitive(folder, parts)
+            if found is not None:
+                return found
+    base = cleaned.rsplit("/", 1)[-1]
+    if ":" in base:  # a drive letter with no slash: "C:texture.png"
+        base = base.split(":")[-1]
+    for folder in folders:
+        found = _walk_case_insensitive(folder, [base])
+        if found is not None:
+            return found
+    return None
+
+
+def read_mtl(path: Path, search_folders: Sequence[Path] = ()) -> list[Material]:
+    """Materials of an MTL file, in file order. Problems with the file are warnings, never errors: a
+    model whose materials cannot be read is still a model. Textures are looked up next to the MTL file,
+    then in `search_folders`."""
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        log.warning("%s: cannot read material library: %s", path, exc.strerror or exc)
+        return []
+    text = decode_text(raw, str(path)).replace("\r\n", "\n").replace("\r", "\n")
+    folders = [Path(path).parent, *[f for f in search_folders if f != Path(path).parent]]
+    materials: dict[str, Material] = {}
+    current: Material | None = None
+    diffuse_map: dict[str, tuple[int, str]] = {}  # material -> (priority, texture name)
+    lines = text.split("\n")
+    line_no = 0
+    while line_no < len(lines):
+        start = line_no + 1
+        line = lines[line_no]
+        line_no += 1
+        while line.rstrip().endswith("\\") and line_no < len(lines):
+            line = line.rstrip()[:-1] + " " + lines[line_no]
+            line_no += 1
+        stripped = line.strip()
+        if not stripped or stripped.startswith("#"):
+            continue
+        keyword, _, rest = stripped.partition(" ")
+        if "\t" in keyword:
+            keyword, _, more = keyword.partition("\t")
+            rest = more + " " + rest
+        keyword = keyword.lower()
+        rest = rest.strip()
+        where = f"{path}:{start}"
+        if keyword == "newmtl":
+            if rest in materials:
+                log.warning("%s: material %r defined again; the later definition is kept", where, rest)
+            current = Material(rest)
+            materials[rest] = current
+            diffuse_map.pop(rest, None)
+        elif current is None:
+            if keyword in ("kd", *DIFFUSE_MAPS):
+                log.warning("%s: %r before any newmtl is ignored", where, keyword)
+        elif keyword == "kd":
+            values = rest.split()
+            try:
+                numbers = [float(v) for v in values]
+            except ValueError:
+                log.warning("%s: cannot read the colour %r; keeping %s", where, rest, current.diffuse)
+                continue
+            if len(numbers) == 1:
+                numbers *= 3
+            if len(numbers) < 3 or not all(map(_finite, numbers[:3])):
+                log.warning("%s: cannot read the colour %r; keeping %s", where, rest, current.diffuse)
+                continue
+            current.diffuse = (numbers[0], numbers[1], numbers[2])
+        elif keyword in DIFFUSE_MAPS:
+            name, _ = split_texture_statement(rest)
+            if not name:
+                log.warning("%s: %s names no file", where, keyword)
+                continue
+            priority = DIFFUSE_MAPS.index(keyword)
+            previous = diffuse_map.get(current.name)
+            if previous is None or priority <= previous[0]:
+                diffuse_map[current.name] = (priority, name)
+    for material in materials.values():
+        entry = diffuse_map.get(material.name)
+        if entry is None:
+            continue
+        material.texture_name = entry[1]
+        material.texture = find_file(entry[1], folders)
+        if material.texture is None:
+            log.warning(
+                "%s: texture %r of material %r not found; the material keeps its colour",
+                path,
+                entry[1],
+                material.name,
+            )
+    return list(materials.values())
+
+
+def _finite(x: float) -> bool:
+    return x == x and abs(x) != float("inf")
+
+
+def texture_reference(texture: Path, folder: Path) -> str:
+    """How an MTL file in `folder` names `texture`: relative with forward slashes where possible."""
+    try:
+        return Path(os.path.relpath(texture, folder)).as_posix()
+    except ValueError:  # another drive on Windows
+        return Path(texture).resolve().as_posix()
+
+
+def format_mtl(materials: Sequence[Material], texture_names: Sequence[str | None]) -> str:
+    """The text of an MTL file: one `newmtl` per material with its `Kd` and, where given, `map_Kd`."""
+    out = ["# written by MeshReducer\n"]
+    for material, texture in zip(materials, texture_names, strict=True):
+        r, g, b = (float(c) for c in material.diffuse)
+        out.append(f"\nnewmtl {material.name}\nKd {r!r} {g!r} {b!r}\n")
+        if texture:
+            out.append(f"map_Kd {texture}\n")
+    return "".join(out)
