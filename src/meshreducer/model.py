@@ -330,22 +330,24 @@ class Model:
         raise KeyError(f"no animation named {which!r}; the model has {[a.name for a in self.animations]}")
 
     # Animation evaluation lives in meshreducer.anim; these are the model-level entry points.
-    def pose(self, animation: Animation | str | int, time: float, **options) -> np.ndarray:
-        """Skinning matrices (B, 4, 4) at `time` seconds."""
+    def pose(self, animation: Animation | str | int, time: float | None = None, **options) -> np.ndarray:
+        """Skinning matrices (B, 4, 4) at `time` seconds (or at ``frame=``)."""
         from . import anim
 
         return anim.pose_model(self, self.animation(animation), time, **options)
 
-    def skin(self, animation: Animation | str | int, time: float, **options) -> tuple[np.ndarray, np.ndarray]:
-        """Skinned (positions, normals) at `time` seconds."""
+    def skin(
+        self, animation: Animation | str | int, time: float | None = None, **options
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Skinned (positions, normals) at `time` seconds (or at ``frame=``)."""
         from . import anim
 
         return anim.skin_model(self, self.animation(animation), time, **options)
 
     def bake(
-        self, animation: Animation | str | int, times: Sequence[float] | np.ndarray, **options
+        self, animation: Animation | str | int, times: Sequence[float] | np.ndarray | None = None, **options
     ) -> np.ndarray:
-        """Skinned positions (T, N, 3) for a batch of times."""
+        """Skinned positions (T, N, 3) for a batch of times (or of ``frames=``)."""
         from . import anim
 
         return anim.bake_model(self, self.animation(animation), times, **options)
