@@ -17,3 +17,19 @@ def corpus() -> Path:
     if not CORPUS.is_dir():
         pytest.skip(f"corpus folder {CORPUS} is absent (set MESHREDUCER_CORPUS to its path)")
     return CORPUS
+
+
+@pytest.fixture(scope="session")
+def gl_context():
+    """A headless OpenGL 3.3 context (EGL, Mesa llvmpipe without a GPU). Without one the test skips,
+    except on CI (CI=true), which installs Mesa: there a missing context is a failure."""
+    from meshreducer.render import GLUnavailableError, create_offscreen_context
+
+    try:
+        ctx = create_offscreen_context()
+    except GLUnavailableError as e:
+        if os.environ.get("CI", "").strip().lower() in ("true", "1", "yes"):
+            pytest.fail(f"CI has no OpenGL context: {e}")
+        pytest.skip(str(e))
+    yield ctx
+    ctx.release()
