@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import logging
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -180,15 +181,25 @@ def info(file: str, animations: tuple[str, ...], as_json: bool) -> None:
     click.echo("\n".join(lines))
 
 
-def _pick_animation(model: Model, name: str | None):
+def _pick_animation(model: Model, name: str | None, frame: float | None, seconds: float | None):
+    """The animation to pose with, after checking that the frame or time lies inside it."""
     if not model.animations:
         raise click.UsageError("posing needs an animation: add --anim A.smd")
     if name is None:
-        return model.animations[0]
-    try:
-        return model.animation(name)
-    except KeyError as e:
-        raise click.UsageError(str(e.args[0])) from None
+        animation = model.animations[0]
+    else:
+        try:
+            animation = model.animation(name)
+        except KeyError as e:
+            raise click.UsageError(str(e.args[0])) from None
+    last = animation.frame_count - 1
+    if frame is not None and not 0 <= frame <= last:
+        raise click.BadParameter(f"{animation.name} has frames 0..{last}", param_hint="--frame")
+    if seconds is not None and not 0 <= seconds <= animation.duration:
+        raise click.BadParameter(
+            f"{animation.name} lasts {animation.duration:.4g} s at {animation.fps:g} fps", param_hint="--time"
+        )
+    return animation
 
 
 @main.command()
@@ -220,7 +231,7 @@ def convert(
     if frame is not None or seconds is not None:
         from . import anim
 
-        animation = _pick_animation(model, animation_name)
+        animation = _pick_animation(model, animation_name, frame, seconds)
         if frame is not None:
             model = anim.posed_model(model, animation, frame=frame)
         else:
@@ -235,6 +246,207 @@ def _set_fps(model: Model, fps: float | None) -> None:
         raise click.BadParameter("must be positive", param_hint="--fps")
     for a in model.animations:
         a.fps = fps
+
+
+def _percent(x: float) -> str:
+    return f"{100 * x:.3g}%"
+
+
+@main.command()
+@click.argument("src", metavar="IN", type=click.Path(dir_okay=False))
+@click.option(
+    "-o", "--output", "dst", required=True, type=click.Path(dir_okay=False), help="The output file."
+)
+@click.option("--ratio", type=float, help="Fraction of triangles to keep, in (0, 1].")
+@click.option("--triangles", type=int, help="Number of triangles to keep.")
+@click.option(
+    "--max-error", type=float, help="Largest error allowed, as a fraction of the bounding-box diagonal."
+)
+@click.option(
+    "--method",
+    type=click.Choice(["quadric", "shortest-edge"]),
+    default="quadric",
+    show_default=True,
+    help="quadric edge collapse, or the original program's shortest-edge collapse.",
+)
+@anim_option
+@flavor_option
+@click.option("--seed", type=int, default=0, show_default=True, help="Random seed (shortest-edge sampling).")
+@click.option("--measure", is_flag=True, help="Also measure the real Hausdorff distance (Metro's method).")
+@click.option("-q", "--quiet", is_flag=True, help="No progress bar and no summary line.")
+def reduce(
+    src: str,
+    dst: str,
+    ratio: float | None,
+    triangles: int | None,
+    max_error: float | None,
+    method: str,
+    animations: tuple[str, ...],
+    smd_flavor: str | None,
+    seed: int,
+    measure: bool,
+    quiet: bool,
+) -> None:
+    """Make a lower-polygon IN: materials, textures, skeleton and skin weights are kept.
+
+    Give --ratio, --triangles or --max-error (this one also with one of the others, as a limit).
+    """
+    from .simplify.api import simplify_with_info
+
+    if ratio is None and triangles is None and max_error is None:
+        raise click.UsageError("give --ratio, --triangles or --max-error")
+    bar = Progress(quiet)
+    started = time.perf_counter()
+    bar.stage("loading")
+    model = _load(src, animations)
+    bar(1.0)
+    reduced, facts = simplify_with_info(
+        model,
+        ratio=ratio,
+        triangles=triangles,
+        max_error=max_error,
+        method=method,
+        seed=seed,
+        progress=bar.stage("reducing"),
+    )
+    bar(1.0)
+    bar.stage("saving")
+    _save(reduced, dst, smd_flavor)
+    bar(1.0)
+    elapsed = time.perf_counter() - started
+    if quiet:
+        return
+    before, after = model.mesh.triangle_count, reduced.mesh.triangle_count
+    error = ""
+    if measure:
+        from .metrics import surface_distance
+
+        d = surface_distance(model.mesh, reduced.mesh, samples=100_000, seed=seed)
+        error = f", Hausdorff {_percent(d['hausdorff_rel'])} / RMS {_percent(d['rms_rel'])} of the diagonal"
+    elif "error" in facts:
+        error = f", error {_percent(facts['error'])} of the diagonal ({method} estimate)"
+    click.echo(
+        f"{Path(src).name}: {before:,} -> {after:,} triangles ({_percent(after / before if before else 0)}), "
+        f"{model.mesh.vertex_count:,} -> {reduced.mesh.vertex_count:,} vertices{error}, {elapsed:.2f} s -> {dst}"
+    )
+    if facts.get("reason") and not str(facts["reason"]).startswith("target reached"):
+        click.echo(f"stopped: {facts['reason']}", err=True)
+
+
+@main.command()
+@click.argument("a", type=click.Path(dir_okay=False))
+@click.argument("b", type=click.Path(dir_okay=False))
+@click.option(
+    "--samples", type=click.IntRange(min=100), default=200_000, show_default=True, help="Points per surface."
+)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+def compare(a: str, b: str, samples: int, seed: int, as_json: bool) -> None:
+    """Surface distance between A and B: symmetric Hausdorff, mean and RMS (Metro's method).
+
+    Area-uniform samples on both surfaces, exact point-to-triangle distances; relative figures are
+    divided by A's bounding-box diagonal.
+    """
+    from .metrics import surface_distance
+
+    ma, mb = _load(a), _load(b)
+    for path, m in ((a, ma), (b, mb)):
+        if m.mesh.triangle_count == 0:
+            raise MeshFormatError("has no triangles to compare", path)
+    d = surface_distance(ma.mesh, mb.mesh, samples=samples, seed=seed)
+    if as_json:
+        click.echo(json.dumps(d, indent=2))
+        return
+    click.echo(
+        "\n".join(
+            [
+                f"A: {a} ({ma.mesh.triangle_count:,} triangles)",
+                f"B: {b} ({mb.mesh.triangle_count:,} triangles)",
+                f"diagonal of A: {d['diagonal']:.6g}",
+                f"Hausdorff: {d['hausdorff']:.6g} ({_percent(d['hausdorff_rel'])})",
+                f"mean:      {d['mean']:.6g} ({_percent(d['mean_rel'])})",
+                f"RMS:       {d['rms']:.6g} ({_percent(d['rms_rel'])})",
+                f"A->B max {d['a_to_b']['max']:.6g}, B->A max {d['b_to_a']['max']:.6g} ({samples:,} samples each)",
+            ]
+        )
+    )
+
+
+def _size(value: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in value.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter("expected WIDTHxHEIGHT, e.g. 800x600", param_hint="--size") from None
+    if not (0 < w <= 16384 and 0 < h <= 16384):
+        raise click.BadParameter("width and height must be 1..16384", param_hint="--size")
+    return w, h
+
+
+@main.command()
+@click.argument("src", metavar="IN", type=click.Path(dir_okay=False))
+@click.option(
+    "-o", "--output", "dst", required=True, type=click.Path(dir_okay=False), help="The PNG to write."
+)
+@anim_option
+@click.option("--frame", type=float, help="Frame of the (first) animation to show.")
+@click.option("--time", "seconds", type=float, help="Time (seconds) of the (first) animation to show.")
+@click.option(
+    "--mode", type=click.Choice(["textured", "wireframe", "both"]), default="textured", show_default=True
+)
+@click.option("--size", default="800x600", show_default=True, help="Image size, WIDTHxHEIGHT.")
+@click.option("--yaw", type=float, default=30.0, show_default=True, help="Camera angle about the up axis.")
+@click.option("--pitch", type=float, default=20.0, show_default=True, help="Camera elevation.")
+@click.option("--bones", "show_bones", is_flag=True, help="Draw the skeleton over the model.")
+def render(
+    src: str,
+    dst: str,
+    animations: tuple[str, ...],
+    frame: float | None,
+    seconds: float | None,
+    mode: str,
+    size: str,
+    yaw: float,
+    pitch: float,
+    show_bones: bool,
+) -> None:
+    """Render IN to a PNG without a display (OpenGL 3.3 through EGL; Mesa's llvmpipe without a GPU)."""
+    from .io._atomic import atomic_write
+    from .render import render_image
+    from .render.headless import GLUnavailableError
+
+    if frame is not None and seconds is not None:
+        raise click.UsageError("give --frame or --time, not both")
+    width, height = _size(size)
+    model = _load(src, animations)
+    animation = None
+    if frame is not None or seconds is not None:
+        animation = _pick_animation(model, None, frame, seconds)
+    try:
+        image = render_image(
+            model,
+            size=(width, height),
+            mode=mode,
+            animation=animation,
+            frame=frame,
+            time=seconds,
+            yaw=yaw,
+            pitch=pitch,
+            show_bones=show_bones,
+        )
+    except GLUnavailableError as e:
+        _fail(f"cannot render: {e}")
+    with atomic_write(Path(dst), "wb") as f:
+        image.save(f, format="PNG")
+
+
+@main.command()
+@click.argument("file", required=False, type=click.Path(dir_okay=False))
+@anim_option
+def view(file: str | None, animations: tuple[str, ...]) -> None:
+    """Open the MeshReducer window (with FILE and its animations loaded)."""
+    from .app import run
+
+    sys.exit(run(file, animations))
 
 
 if __name__ == "__main__":  # pragma: no cover

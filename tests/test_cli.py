@@ -1,0 +1,161 @@
+"""The command line as a user runs it: real corpus files in, files and one-line errors out."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import meshreducer
+from meshreducer.cli import main
+
+
+def run(*args: str) -> tuple[int, str, str]:
+    result = CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+    return result.exit_code, result.stdout, result.stderr
+
+
+def info_json(path, *anims) -> dict:
+    args = ["info", path, "--json"]
+    for a in anims:
+        args += ["--anim", a]
+    code, out, err = run(*args)
+    assert code == 0, err
+    return json.loads(out)
+
+
+def test_info_json_goblin(corpus):
+    ref = corpus / "source-goblin" / "Goblin_Reference.smd"
+    facts = info_json(ref, corpus / "source-goblin" / "Goblin_Anim.smd")
+    assert facts["format"] == "smd-source"
+    assert facts["triangles"] == 2363
+    assert facts["vertices"] == 1679
+    assert facts["bones"] == 35
+    assert facts["materials"] == [
+        {"name": "goblin.jpg", "texture": str(corpus / "source-goblin" / "goblin.jpg"), "found": True}
+    ]
+    assert facts["animations"] == [
+        {"name": "Goblin_Anim", "frames": 800, "fps": 30.0, "duration": pytest.approx(799 / 30)}
+    ]
+    np.testing.assert_allclose(facts["bbox"], [[-5.728, -4.320, -0.189], [4.570, 8.044, 17.152]], atol=1e-3)
+
+
+def test_info_on_an_animation_smd_alone(corpus):
+    facts = info_json(corpus / "goldsrc-dwarf" / "run.SMD")
+    assert facts["triangles"] == 0
+    assert facts["bones"] == 47
+    assert [(a["name"], a["frames"]) for a in facts["animations"]] == [("run", 13)]
+    assert facts["animations"][0]["duration"] == pytest.approx(12 / 30)
+
+
+def test_info_text_lists_materials_and_missing_textures(corpus):
+    code, out, _ = run("info", corpus / "obj-cottage" / "cottage.obj")
+    assert code == 0
+    assert "8,688" in out
+    assert "House:blinn3SG" in out and "missing" in out
+
+
+def test_convert_smd_to_obj_and_back(corpus, tmp_path):
+    ref = corpus / "goldsrc-dwarf" / "ref.SMD"
+    obj = tmp_path / "dwarf.obj"
+    code, _, err = run("convert", ref, obj)
+    assert code == 0, err
+    assert (tmp_path / "dwarf.mtl").is_file()
+    back = meshreducer.load(obj)
+    orig = meshreducer.load(ref)
+    assert back.mesh.triangle_count == orig.mesh.triangle_count
+    assert [m.name for m in back.materials] == [m.name for m in orig.materials]
+    assert all(m.texture is not None for m in back.materials), "textures must resolve from the written OBJ"
+
+    smd = tmp_path / "dwarf_again.smd"
+    code, _, err = run("convert", ref, smd, "--smd-flavor", "goldsrc")
+    assert code == 0, err
+    again = meshreducer.load(smd)
+    assert again.format == "smd-goldsrc"
+    assert again.mesh.triangle_count == orig.mesh.triangle_count
+    assert again.skeleton.names == orig.skeleton.names
+
+
+def test_convert_obj_to_smd_has_one_root_bone(corpus, tmp_path):
+    out = tmp_path / "cottage.smd"
+    code, _, err = run("convert", corpus / "obj-cottage" / "cottage.obj", out)
+    assert code == 0, err
+    facts = info_json(out)
+    assert facts["bones"] == 1
+    assert facts["triangles"] == 8688
+
+
+def test_convert_posed_frame_differs_from_reference(corpus, tmp_path):
+    ref = corpus / "goldsrc-dwarf" / "ref.SMD"
+    run_smd = corpus / "goldsrc-dwarf" / "run.SMD"
+    out = tmp_path / "posed.obj"
+    code, _, err = run("convert", ref, out, "--anim", run_smd, "--frame", "6")
+    assert code == 0, err
+    posed = meshreducer.load(out)
+    model = meshreducer.load(ref, animations=[run_smd])
+    expected, _ = model.skin(model.animations[0], 6 / model.animations[0].fps)
+    assert posed.mesh.triangle_count == model.mesh.triangle_count
+    lo, hi = posed.mesh.bbox()
+    np.testing.assert_allclose(lo, expected.min(axis=0), atol=1e-5)
+    np.testing.assert_allclose(hi, expected.max(axis=0), atol=1e-5)
+    assert not np.allclose(hi, model.mesh.bbox()[1], atol=1e-3)
+
+
+def test_convert_frame_needs_an_animation(corpus, tmp_path):
+    code, _, err = run("convert", corpus / "goldsrc-dwarf" / "ref.SMD", tmp_path / "x.obj", "--frame", "1")
+    assert code == 2
+    assert "--anim" in err
+
+
+@pytest.mark.parametrize(
+    ("name", "content"),
+    [
+        ("noise.obj", bytes(range(256)) * 8),
+        ("archive.obj", b"PK\x03\x04" + b"\x00" * 200),
+        ("empty.smd", b""),
+        ("text.smd", b"hello world\nthis is not a model\n"),
+    ],
+)
+def test_bad_file_is_one_line_and_status_2(tmp_path, name, content):
+    path = tmp_path / name
+    path.write_bytes(content)
+    code, out, err = run("info", path)
+    assert code == 2
+    assert out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert name in lines[0]
+    assert "Traceback" not in err
+
+
+def test_missing_file_and_unknown_extension(tmp_path):
+    code, _, err = run("info", tmp_path / "nope.smd")
+    assert code == 2 and "nope.smd" in err and "no such file" in err
+    other = tmp_path / "model.fbx"
+    other.write_text("x")
+    code, _, err = run("convert", other, tmp_path / "out.obj")
+    assert code == 2 and "unknown file type" in err
+
+
+def test_impossible_output_path_is_a_clean_error(corpus, tmp_path):
+    out = tmp_path / "keep.smd"
+    out.write_text("precious")
+    code, _, _ = run("convert", corpus / "obj-cottage" / "cottage.obj", out / "sub.smd")
+    assert code == 2
+    assert out.read_text() == "precious"
+
+
+def test_console_script_runs_without_traceback(tmp_path):
+    exe = shutil.which("meshreducer")
+    cmd = [exe] if exe else [sys.executable, "-m", "meshreducer"]
+    bad = tmp_path / "bad.SMD"
+    bad.write_text('version 1\nnodes\n0 "root" -1\nend\nskeleton\ntime 0\n0 1 2\n')
+    proc = subprocess.run([*cmd, "info", str(bad)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert "bad.SMD:7" in proc.stderr
