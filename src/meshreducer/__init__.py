@@ -12,6 +12,10 @@ from .errors import MeshFormatError, SimplifyError, SkeletonMismatchError
 from .io import load, load_animation, save
 from .model import Animation, Material, Mesh, Model, Skeleton
 
+# Bound after the subpackage is imported: importing `meshreducer.simplify` sets the package attribute to
+# the subpackage once, on first import; this name must then be the function.
+from .simplify.api import simplify
+
 __version__ = "0.1.0"
 
 __all__ = [
@@ -30,9 +34,3 @@ __all__ = [
     "simplify",
 ]
 
-
-def simplify(model, **options):
-    """Simplify `model` (see `meshreducer.simplify.api.simplify`)."""
-    from .simplify.api import simplify as _simplify
-
-    return _simplify(model, **options)
