@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -159,3 +160,38 @@ def test_console_script_runs_without_traceback(tmp_path):
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert "bad.SMD:7" in proc.stderr
+
+
+def test_reduce_to_another_folder_keeps_textures_and_animations(corpus, tmp_path):
+    ref = corpus / "goldsrc-dwarf" / "ref.SMD"
+    anim = corpus / "goldsrc-dwarf" / "run.SMD"
+    out = tmp_path / "lod" / "dwarf_lod1.smd"
+    out.parent.mkdir()
+    code, out_text, err = run("reduce", ref, "-o", out, "--ratio", "0.5", "--anim", anim)
+    assert code == 0, err
+    summary = re.search(r"1,896 -> ([\d,]+) triangles", out_text)
+    assert summary and abs(int(summary[1].replace(",", "")) - 948) <= 2, out_text
+    lod = meshreducer.load(out, animations=[anim])
+    assert lod.format == "smd-goldsrc"
+    assert [m.name for m in lod.materials] == ["axe.bmp", "dwarf2.bmp"]
+    assert all(m.texture is not None and m.texture.parent == out.parent for m in lod.materials)
+    assert abs(lod.mesh.triangle_count - 948) <= 2
+    positions, _ = lod.skin(lod.animations[0], frame=6)
+    assert np.isfinite(positions).all()
+
+
+def test_obj_to_smd_names_materials_after_their_textures(tmp_path):
+    from PIL import Image
+
+    Image.new("RGB", (4, 4), (200, 10, 10)).save(tmp_path / "Brick Wall.png")
+    (tmp_path / "wall.mtl").write_text("newmtl wall:blinn1SG\nKd 1 0 0\nmap_Kd Brick Wall.png\n")
+    (tmp_path / "wall.obj").write_text(
+        "mtllib wall.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nusemtl wall:blinn1SG\nf 1/1 2/2 3/3\n"
+    )
+    out = tmp_path / "smd" / "wall.smd"
+    out.parent.mkdir()
+    code, _, err = run("convert", tmp_path / "wall.obj", out)
+    assert code == 0, err
+    model = meshreducer.load(out)
+    assert [m.name for m in model.materials] == ["Brick Wall.png"]
+    assert model.materials[0].texture == out.parent / "Brick Wall.png"
