@@ -108,8 +108,10 @@ class Mesh:
         """(min, max) corners of the vertices that triangles use; zeros for an empty mesh."""
         if len(self.triangles) == 0:
             return np.zeros(3), np.zeros(3)
-        used = self.positions[np.unique(self.triangles)]
-        return used.min(axis=0), used.max(axis=0)
+        used = np.zeros(len(self.positions), dtype=bool)
+        used[self.triangles.ravel()] = True  # a mask, not np.unique: no sort of 3M indices
+        corners = self.positions[used]
+        return corners.min(axis=0), corners.max(axis=0)
 
     def diagonal(self) -> float:
         lo, hi = self.bbox()
