@@ -1,0 +1,337 @@
+"""How far apart two surfaces are: Metro's method (Cignoni, Rocchini, Scopigno 1998).
+
+Both surfaces are sampled uniformly by area (plus, for the maximum, their vertices), and for every sample
+the exact distance to the other surface is found: the closest point on each nearby triangle (Ericson,
+*Real-Time Collision Detection*, 5.1.5) with a bounding-volume hierarchy over the triangles, so no
+sample is compared with more than a few dozen of them. One direction gives the one-sided maximum, mean
+and RMS; the symmetric values are the larger of the two directions (the symmetric Hausdorff distance is
+that maximum by definition; taking the larger mean and RMS too is what "run it both ways and take the
+larger" gives with MeshLab's filter). Values relative to A's bounding-box diagonal are given as well.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._jit import jit
+from .model import Mesh
+
+LEAF_SIZE = 4  # triangles per leaf of the hierarchy
+
+
+@jit
+def point_triangle_distance2(p, a, b, c):
+    """Squared distance from point p to triangle abc (each a length-3 array); exact, also for slivers."""
+    return _pt_tri2(p[0], p[1], p[2], a[0], a[1], a[2], b[0], b[1], b[2], c[0], c[1], c[2])
+
+
+@jit
+def _pt_tri2(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
+    # scalars, not array views: a view costs a reference count, which was most of the query time
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    acx, acy, acz = cx - ax, cy - ay, cz - az
+    apx, apy, apz = px - ax, py - ay, pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:  # vertex region a
+        return apx * apx + apy * apy + apz * apz
+    bpx, bpy, bpz = px - bx, py - by, pz - bz
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
+    if d3 >= 0.0 and d4 <= d3:  # vertex region b
+        return bpx * bpx + bpy * bpy + bpz * bpz
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0 and d1 - d3 > 0.0:  # edge region ab
+        v = d1 / (d1 - d3)
+        return _dist2(px, py, pz, ax + v * abx, ay + v * aby, az + v * abz)
+    cpx, cpy, cpz = px - cx, py - cy, pz - cz
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
+    if d6 >= 0.0 and d5 <= d6:  # vertex region c
+        return cpx * cpx + cpy * cpy + cpz * cpz
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0 and d2 - d6 > 0.0:  # edge region ac
+        w = d2 / (d2 - d6)
+        return _dist2(px, py, pz, ax + w * acx, ay + w * acy, az + w * acz)
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and d4 - d3 >= 0.0 and d5 - d6 >= 0.0 and (d4 - d3) + (d5 - d6) > 0.0:  # edge region bc
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        return _dist2(px, py, pz, bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz))
+    denom = va + vb + vc
+    if denom <= 0.0:  # a degenerate triangle (a segment or a point) that slipped past the region tests
+        return min(
+            _segment2(px, py, pz, ax, ay, az, bx, by, bz),
+            _segment2(px, py, pz, bx, by, bz, cx, cy, cz),
+            _segment2(px, py, pz, cx, cy, cz, ax, ay, az),
+        )
+    v = vb / denom
+    w = vc / denom
+    return _dist2(px, py, pz, ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w)
+
+
+@jit
+def _dist2(px, py, pz, x, y, z):
+    dx = px - x
+    dy = py - y
+    dz = pz - z
+    return dx * dx + dy * dy + dz * dz
+
+
+@jit
+def _segment2(px, py, pz, ax, ay, az, bx, by, bz):
+    ex, ey, ez = bx - ax, by - ay, bz - az
+    e2 = ex * ex + ey * ey + ez * ez
+    t = 0.0
+    if e2 > 0.0:
+        t = ((px - ax) * ex + (py - ay) * ey + (pz - az) * ez) / e2
+        t = min(1.0, max(0.0, t))
+    return _dist2(px, py, pz, ax + t * ex, ay + t * ey, az + t * ez)
+
+
+@jit
+def _box2(px, py, pz, lo, hi, node):
+    """Squared distance from p to an axis-aligned box (0 inside); branch-free, the boxes are many."""
+    dx = max(lo[node, 0] - px, 0.0, px - hi[node, 0])
+    dy = max(lo[node, 1] - py, 0.0, py - hi[node, 1])
+    dz = max(lo[node, 2] - pz, 0.0, pz - hi[node, 2])
+    return dx * dx + dy * dy + dz * dz
+
+
+@jit
+def _nearest_distances(points, corners, tlo, thi, lo, hi, first_leaf, n_tris):
+    """Distance from every point to the nearest triangle of an implicit BVH (see `_Surface`); corners is
+    (M, 9): the three corners of each triangle in BVH order, tlo/thi their boxes."""
+    out = np.empty(points.shape[0])
+    stack = np.empty(128, np.int64)
+    for i in range(points.shape[0]):
+        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+        best = np.inf
+        stack[0] = 1
+        top = 1
+        while top > 0:
+            top -= 1
+            node = stack[top]
+            if _box2(px, py, pz, lo, hi, node) >= best:
+                continue
+            if node >= first_leaf:
+                start = (node - first_leaf) * LEAF_SIZE
+                for t in range(start, min(start + LEAF_SIZE, n_tris)):
+                    if _box2(px, py, pz, tlo, thi, t) >= best:  # cheap test first: most are far
+                        continue
+                    d = _pt_tri2(
+                        px,
+                        py,
+                        pz,
+                        corners[t, 0],
+                        corners[t, 1],
+                        corners[t, 2],
+                        corners[t, 3],
+                        corners[t, 4],
+                        corners[t, 5],
+                        corners[t, 6],
+                        corners[t, 7],
+                        corners[t, 8],
+                    )
+                    if d < best:
+                        best = d
+                continue
+            left = 2 * node
+            dl = _box2(px, py, pz, lo, hi, left)
+            dr = _box2(px, py, pz, lo, hi, left + 1)
+            if dl <= dr:  # the nearer child on top, so it is searched first and prunes the other
+                stack[top] = left + 1
+                stack[top + 1] = left
+            else:
+                stack[top] = left
+                stack[top + 1] = left + 1
+            top += 2
+        out[i] = math.sqrt(best)
+    return out
+
+
+@jit
+def _median_split_order(centroids, first_leaf):
+    """A triangle order for the implicit tree of `_Surface`: every node's index range is split at its middle
+    leaf, and the triangles are partitioned there along the longest axis of their centroids (a kd
+    median split, done by selection instead of sorting, so the layout stays a complete tree)."""
+    n = centroids.shape[0]
+    perm = np.arange(n)
+    stack = np.empty((128, 2), np.int64)
+    stack[0, 0] = 0
+    stack[0, 1] = first_leaf
+    top = 1
+    while top > 0:
+        top -= 1
+        la = stack[top, 0]
+        lb = stack[top, 1]
+        a = min(la * LEAF_SIZE, n)
+        b = min(lb * LEAF_SIZE, n)
+        if lb - la <= 1 or b - a <= LEAF_SIZE:
+            continue
+        lm = (la + lb) // 2
+        m = min(lm * LEAF_SIZE, n)
+        if m < b:
+            lo0 = np.full(3, np.inf)
+            hi0 = np.full(3, -np.inf)
+            for i in range(a, b):
+                for k in range(3):
+                    x = centroids[perm[i], k]
+                    lo0[k] = min(lo0[k], x)
+                    hi0[k] = max(hi0[k], x)
+            axis = 0
+            for k in range(1, 3):
+                if hi0[k] - lo0[k] > hi0[axis] - lo0[axis]:
+                    axis = k
+            _select(perm, centroids, axis, a, b - 1, m)
+            stack[top, 0] = lm
+            stack[top, 1] = lb
+            top += 1
+        stack[top, 0] = la
+        stack[top, 1] = lm
+        top += 1
+    return perm
+
+
+@jit
+def _select(perm, centroids, axis, lo, hi, m):
+    """Reorder perm[lo..hi] so that keys before index m are <= the key at m <= the keys after it."""
+    while lo < hi:
+        pivot = centroids[perm[(lo + hi) // 2], axis]
+        i = lo
+        j = hi
+        while i <= j:
+            while centroids[perm[i], axis] < pivot:
+                i += 1
+            while centroids[perm[j], axis] > pivot:
+                j -= 1
+            if i <= j:
+                perm[i], perm[j] = perm[j], perm[i]
+                i += 1
+                j -= 1
+        if m <= j:
+            hi = j
+        elif m >= i:
+            lo = i
+        else:
+            break
+
+
+def _corner_bounds(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    # three elementwise passes: numpy's reduce over the middle axis of (M, 3, 3) is several times slower
+    lo = np.minimum(np.minimum(corners[:, 0], corners[:, 1]), corners[:, 2])
+    hi = np.maximum(np.maximum(corners[:, 0], corners[:, 1]), corners[:, 2])
+    return lo, hi
+
+
+class _Surface:
+    """A mesh's triangles in a bounding-volume hierarchy: a complete binary tree stored as a heap (node i
+    has children 2i and 2i + 1) over leaves of LEAF_SIZE triangles, ordered by median splits."""
+
+    def __init__(self, mesh: Mesh):
+        corners = mesh.positions[mesh.triangles]
+        self.count = len(corners)
+        n_leaves = max(1, -(-self.count // LEAF_SIZE))
+        self.first_leaf = 1 << max(0, (n_leaves - 1).bit_length())
+        centroids = (corners[:, 0] + corners[:, 1] + corners[:, 2]) / 3.0
+        corners = corners[_median_split_order(centroids, self.first_leaf)]
+        self.tri_lo, self.tri_hi = _corner_bounds(corners)
+        self.corners = np.ascontiguousarray(corners.reshape(-1, 9))
+        pad = n_leaves * LEAF_SIZE - self.count
+        leaf_lo = np.r_[self.tri_lo, np.full((pad, 3), np.inf)].reshape(n_leaves, LEAF_SIZE, 3)
+        leaf_hi = np.r_[self.tri_hi, np.full((pad, 3), -np.inf)].reshape(n_leaves, LEAF_SIZE, 3)
+        lo = np.full((2 * self.first_leaf, 3), np.inf)
+        hi = np.full((2 * self.first_leaf, 3), -np.inf)
+        lo[self.first_leaf : self.first_leaf + n_leaves] = leaf_lo.min(axis=1)
+        hi[self.first_leaf : self.first_leaf + n_leaves] = leaf_hi.max(axis=1)
+        level = self.first_leaf
+        while level > 1:
+            half = level // 2
+            lo[half:level] = np.minimum(lo[level : 2 * level : 2], lo[level + 1 : 2 * level : 2])
+            hi[half:level] = np.maximum(hi[level : 2 * level : 2], hi[level + 1 : 2 * level : 2])
+            level = half
+        self.lo, self.hi = lo, hi
+
+    def distances(self, points: np.ndarray) -> np.ndarray:
+        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        if self.count == 0:
+            return np.full(len(points), np.inf)
+        return _nearest_distances(
+            points, self.corners, self.tri_lo, self.tri_hi, self.lo, self.hi, self.first_leaf, self.count
+        )
+
+
+def distances_to_surface(points: np.ndarray, mesh: Mesh) -> np.ndarray:
+    """Exact distance from each point (N, 3) to the nearest triangle of `mesh`."""
+    return _Surface(mesh).distances(points)
+
+
+def _used_vertices(mesh: Mesh) -> np.ndarray:
+    used = np.zeros(mesh.vertex_count, np.bool_)
+    used[mesh.triangles.ravel()] = True
+    return np.flatnonzero(used)
+
+
+def sample_surface(mesh: Mesh, count: int, rng: np.random.Generator) -> np.ndarray:
+    """`count` points uniformly distributed over the mesh's area (triangles drawn by area, then uniform
+    barycentric coordinates)."""
+    corners = mesh.positions[mesh.triangles]
+    area = 0.5 * np.linalg.norm(
+        np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1
+    )
+    total = area.sum()
+    if count <= 0 or total <= 0:
+        return np.zeros((0, 3))
+    cumulative = np.cumsum(area)
+    which = np.searchsorted(cumulative, rng.random(count) * cumulative[-1], side="right")
+    which = np.minimum(which, len(area) - 1)
+    r1 = np.sqrt(rng.random(count))
+    r2 = rng.random(count)
+    a, b, c = corners[which, 0], corners[which, 1], corners[which, 2]
+    return (1 - r1)[:, None] * a + (r1 * (1 - r2))[:, None] * b + (r1 * r2)[:, None] * c
+
+
+def surface_distance(
+    a: Mesh, b: Mesh, *, samples: int = 200_000, seed: int = 0, vertices: bool = True
+) -> dict:
+    """Symmetric Hausdorff, mean and RMS distance between the surfaces of `a` and `b` (Metro's method).
+
+    `samples` area-uniform points on each surface (seeded); with `vertices`, the used vertices of each
+    mesh (at most `samples` of them, drawn at random) are also measured, for the maxima only (mean and
+    RMS stay area-weighted). Keys: ``hausdorff``,
+    ``mean``, ``rms`` (symmetric: the larger direction), the same with ``_rel`` (divided by A's
+    bounding-box diagonal), ``a_to_b`` and ``b_to_a`` (dicts of ``max``, ``mean``, ``rms``),
+    ``diagonal`` and ``samples``.
+    """
+    rng = np.random.default_rng(seed)
+    surfaces = {id(a): _Surface(a), id(b): _Surface(b)}
+    one_sided = {}
+    for name, src, dst in (("a_to_b", a, b), ("b_to_a", b, a)):
+        pts = sample_surface(src, samples, rng)
+        d = surfaces[id(dst)].distances(pts)
+        worst = float(d.max()) if len(d) else 0.0
+        if vertices and src.triangle_count:
+            used = _used_vertices(src)
+            if len(used) > samples:  # the maximum needs the corners, not all of a dense mesh's vertices
+                used = rng.choice(used, samples, replace=False)
+            worst = max(worst, float(surfaces[id(dst)].distances(src.positions[used]).max()))
+        one_sided[name] = {
+            "max": worst,
+            "mean": float(d.mean()) if len(d) else 0.0,
+            "rms": float(np.sqrt(np.mean(d * d))) if len(d) else 0.0,
+        }
+    used_a = a.positions[_used_vertices(a)]
+    diagonal = float(np.linalg.norm(used_a.max(axis=0) - used_a.min(axis=0))) if len(used_a) else 0.0
+    scale = 1.0 / diagonal if diagonal > 0 else math.nan
+    result: dict = {
+        "hausdorff": max(one_sided["a_to_b"]["max"], one_sided["b_to_a"]["max"]),
+        "mean": max(one_sided["a_to_b"]["mean"], one_sided["b_to_a"]["mean"]),
+        "rms": max(one_sided["a_to_b"]["rms"], one_sided["b_to_a"]["rms"]),
+    }
+    for key in ("hausdorff", "mean", "rms"):
+        result[key + "_rel"] = result[key] * scale
+    result.update(one_sided)
+    result["diagonal"] = diagonal
+    result["samples"] = samples
+    return result

@@ -1,0 +1,295 @@
+"""The original program's shortest-edge simplifier (meshreducer.simplify.shortest_edge)."""
+
+from __future__ import annotations
+
+import itertools
+import threading
+
+import numpy as np
+import pytest
+import trimesh
+
+from meshreducer.errors import Cancelled, SimplifyError
+from meshreducer.model import Mesh
+from meshreducer.simplify import shortest_edge
+from meshreducer.simplify.shortest_edge import simplify_mesh
+
+
+def sphere(subdivisions: int = 4) -> Mesh:
+    s = trimesh.creation.icosphere(subdivisions)
+    uv = np.c_[np.arctan2(s.vertices[:, 1], s.vertices[:, 0]), s.vertices[:, 2]]
+    return Mesh(s.vertices, s.vertex_normals, uv, s.faces, np.zeros(len(s.faces)))
+
+
+def grid(n: int = 40) -> Mesh:
+    """A flat n x n grid of unit squares split into two triangles, uv = xy / n."""
+    x, y = np.meshgrid(np.arange(n + 1, dtype=float), np.arange(n + 1, dtype=float))
+    pos = np.c_[x.ravel(), y.ravel(), np.zeros(x.size)]
+    i = np.arange(n)[:, None] * (n + 1) + np.arange(n)[None, :]
+    i = i.ravel()
+    tris = np.r_[np.c_[i, i + 1, i + n + 2], np.c_[i, i + n + 2, i + n + 1]]
+    return Mesh(pos, np.tile([0.0, 0.0, 1.0], (len(pos), 1)), pos[:, :2] / n, tris, np.zeros(len(tris)))
+
+
+def skinned_cylinder(rings: int = 30, segments: int = 24) -> Mesh:
+    """An open cylinder along z in [0, 1], bone 0 at the bottom, bone 1 at the top, weights ramp in z."""
+    a = np.linspace(0, 2 * np.pi, segments, endpoint=False)
+    z = np.linspace(0, 1, rings + 1)
+    pos = np.array([[np.cos(t), np.sin(t), h] for h in z for t in a])
+    normals = np.c_[pos[:, :2], np.zeros(len(pos))]
+    uv = np.array([[t / (2 * np.pi), h] for h in z for t in a])
+    tris = []
+    for r in range(rings):
+        for s in range(segments):
+            p, q = r * segments + s, r * segments + (s + 1) % segments
+            tris += [[p, q, q + segments], [p, q + segments, p + segments]]
+    w1 = pos[:, 2]
+    ids = np.tile([0, 1], (len(pos), 1))
+    weights = np.c_[1 - w1, w1]
+    return Mesh(pos, normals, uv, np.array(tris), np.zeros(len(tris)), ids, weights)
+
+
+def two_material_fan() -> Mesh:
+    """Six triangles around the short edge A-B (length 0.1; every other edge is about 1 long).
+
+            C
+          / | \\
+        E - A-B - F        T0 = ABC, T1 = BAD, T4 = BFC: material 0
+          \\ | /            T2 = ACE, T3 = AED, T5 = BDF: material 1
+            D
+    One vertex per point, shared by both materials, so A and B must split to follow the uv rule.
+    """
+    pos = np.array([[0, 0, 0], [0.1, 0, 0], [0.05, 1, 0], [0.05, -1, 0], [-1, 0, 0], [1.1, 0, 0]], float)
+    uv = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, 1.0], [0.5, -1.0], [-1.0, 0.0], [2.0, 0.0]])
+    a, b, c, d, e, f = range(6)
+    tris = np.array([[a, b, c], [b, a, d], [a, c, e], [a, e, d], [b, f, c], [b, d, f]])
+    mats = np.array([0, 0, 1, 1, 0, 1])
+    return Mesh(pos, np.tile([0.0, 0.0, 1.0], (6, 1)), uv, tris, mats)
+
+
+def corner_table(mesh: Mesh) -> list[tuple]:
+    """(material, position, uv) of every corner, sorted: the mesh's content independent of numbering."""
+    rows = []
+    for t, m in zip(mesh.triangles, mesh.material_ids, strict=True):
+        for v in t:
+            rows.append((int(m), *np.round(mesh.positions[v], 12), *np.round(mesh.uvs[v], 12)))
+    return sorted(rows)
+
+
+def assert_no_degenerate(mesh: Mesh) -> None:
+    tri = mesh.triangles
+    assert (
+        (tri[:, 0] != tri[:, 1]).all() and (tri[:, 1] != tri[:, 2]).all() and (tri[:, 0] != tri[:, 2]).all()
+    )
+    p = mesh.positions[tri]
+    area2 = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    longest2 = np.max([np.sum((p[:, i] - p[:, (i + 1) % 3]) ** 2, axis=1) for i in range(3)], axis=0)
+    assert (area2 > 1e-12 * longest2).all()
+
+
+@pytest.mark.parametrize("make, target", [(sphere, 500), (sphere, 37), (grid, 300), (grid, 5)])
+def test_target_is_met_within_two_triangles(make, target):
+    mesh = make()
+    out, info = simplify_mesh(mesh, target)
+    out.validate()
+    assert info["reason"] == "target reached"
+    assert target - 2 <= out.triangle_count <= target
+    assert info["triangles"] == out.triangle_count
+
+
+def test_unused_vertices_are_removed():
+    out, _ = simplify_mesh(sphere(), 200)
+    assert np.array_equal(np.unique(out.triangles), np.arange(out.vertex_count))
+
+
+@pytest.mark.parametrize("make", [sphere, grid])
+def test_no_degenerate_triangles_remain(make):
+    for target in (2000, 200, 20):
+        out, _ = simplify_mesh(make(), target)
+        assert_no_degenerate(out)
+
+
+def test_same_seed_same_output_other_seed_other_output():
+    mesh = sphere()
+    a, _ = simplify_mesh(mesh, 300, seed=7)
+    b, _ = simplify_mesh(mesh, 300, seed=7)
+    c, _ = simplify_mesh(mesh, 300, seed=8)
+    for name in ("positions", "normals", "uvs", "triangles", "material_ids"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert corner_table(a) != corner_table(c)
+
+
+def test_known_shortest_edge_collapses_to_its_midpoint():
+    mesh = two_material_fan()
+    out, info = simplify_mesh(mesh, 4)
+    assert info["collapses"] == 1 and out.triangle_count == 4
+    moved = np.isclose(out.positions[:, 1], 0) & (np.abs(out.positions[:, 0]) < 0.5)
+    assert moved.any()
+    assert np.array_equal(out.positions[moved], np.tile([0.05, 0.0, 0.0], (moved.sum(), 1)))
+    # no vertex is left at A or B
+    for old in mesh.positions[:2]:
+        assert not (out.positions == old).all(axis=1).any()
+
+
+def test_uv_rule_corners_of_the_other_material_keep_their_uv():
+    out, _ = simplify_mesh(two_material_fan(), 4)
+    mid = np.array([0.05, 0.0, 0.0])
+    found = {}
+    for t, m in zip(out.triangles, out.material_ids, strict=True):
+        others = {tuple(out.positions[v]) for v in t}
+        for v in t:
+            if np.array_equal(out.positions[v], mid):
+                found[(int(m), frozenset(others))] = tuple(out.uvs[v])
+    # the surviving triangles: ACE, AED (material 1: A's uv (0, 0) kept), BFC (material 0, the edge's:
+    # the edge's midpoint uv), BDF (material 1: B's uv (1, 0) kept)
+    by_neighbour = {}
+    for (m, pts), uv in found.items():
+        for p in pts:
+            if p[0] == -1.0:
+                by_neighbour.setdefault("E", set()).add((m, uv))
+            if p[0] == 1.1:
+                by_neighbour.setdefault("F", set()).add((m, uv))
+    assert by_neighbour["E"] == {(1, (0.0, 0.0))}
+    assert by_neighbour["F"] == {(0, (0.5, 0.0)), (1, (1.0, 0.0))}
+
+
+def test_normals_stay_unit_length():
+    out, _ = simplify_mesh(sphere(), 300)
+    assert np.allclose(np.linalg.norm(out.normals, axis=1), 1.0)
+
+
+def test_skinned_cylinder_keeps_valid_weights():
+    mesh = skinned_cylinder()
+    out, _ = simplify_mesh(mesh, mesh.triangle_count // 5)
+    assert out.bone_ids is not None and out.bone_weights is not None
+    assert out.bone_ids.shape[1] == 2
+    assert np.allclose(out.bone_weights.sum(axis=1), 1.0)
+    assert (out.bone_weights >= 0).all()
+    assert set(np.unique(out.bone_ids[out.bone_weights > 0])) <= {0, 1}
+    # weights still ramp with height: a vertex high up is mostly bone 1
+    w1 = np.where(out.bone_ids == 1, out.bone_weights, 0).sum(axis=1)
+    assert np.corrcoef(w1, out.positions[:, 2])[0, 1] > 0.95
+
+
+def test_max_error_stops_before_longer_edges():
+    mesh = grid(20)  # every edge is at least 1 long
+    out, info = simplify_mesh(mesh, 0, max_error_abs=0.5)
+    assert info["reason"] == "max error reached" and out.triangle_count == mesh.triangle_count
+    out, info = simplify_mesh(mesh, 0, max_error_abs=3.0)
+    assert info["reason"] == "max error reached"
+    assert 1.0 <= info["error"] <= 3.0
+    assert 0 < out.triangle_count < mesh.triangle_count
+
+
+def test_cancel_before_and_during():
+    mesh = sphere(5)
+    event = threading.Event()
+    event.set()
+    with pytest.raises(Cancelled):
+        simplify_mesh(mesh, 100, cancel=event)
+    event = threading.Event()
+    calls = []
+
+    def progress(fraction: float) -> None:
+        calls.append(fraction)
+        event.set()
+
+    with pytest.raises(Cancelled):
+        simplify_mesh(mesh, 100, progress=progress, cancel=event)
+    assert len(calls) == 1 and calls[0] < 0.5
+
+
+def test_progress_rises_monotonically_to_one():
+    calls: list[float] = []
+    simplify_mesh(sphere(5), 100, progress=calls.append)
+    assert len(calls) > 5
+    assert all(b >= a for a, b in itertools.pairwise(calls))
+    assert calls[-1] == 1.0 and 0 <= calls[0] < 1
+
+
+def test_bad_arguments():
+    with pytest.raises(SimplifyError):
+        simplify_mesh(grid(2), -1)
+    with pytest.raises(SimplifyError):
+        simplify_mesh(grid(2), 1, samples=0)
+
+
+def test_target_above_the_count_changes_nothing():
+    mesh = grid(4)
+    out, info = simplify_mesh(mesh, 1000)
+    assert info["reason"] == "target reached" and info["collapses"] == 0
+    assert corner_table(out) == corner_table(mesh)
+
+
+def test_bunny_from_the_corpus(corpus):
+    b = trimesh.load(corpus / "bunny" / "bunny.obj", force="mesh", process=False)
+    mesh = Mesh(b.vertices, b.vertex_normals, np.zeros((len(b.vertices), 2)), b.faces, np.zeros(len(b.faces)))
+    target = mesh.triangle_count // 10
+    out, _ = simplify_mesh(mesh, target)
+    assert target - 2 <= out.triangle_count <= target
+    assert_no_degenerate(out)
+    # the midpoint collapses keep the surface inside the input's box
+    lo, hi = mesh.bbox()
+    assert (out.positions >= lo - 1e-9).all() and (out.positions <= hi + 1e-9).all()
+
+
+def test_first_collapse_follows_the_originals_sampling_distribution():
+    """The rank sampler must pick like the original: the shortest edge among K random triangles."""
+    rng = np.random.default_rng(5)
+    s = trimesh.creation.icosphere(4)
+    mesh = Mesh(
+        s.vertices + rng.normal(scale=0.01, size=s.vertices.shape),
+        s.vertex_normals,
+        np.zeros((len(s.vertices), 2)),
+        s.faces,
+        np.zeros(len(s.faces)),
+    )
+    k = 20
+    ours = [
+        simplify_mesh(mesh, mesh.triangle_count - 1, seed=seed, samples=k)[1]["error"] for seed in range(300)
+    ]
+    p = mesh.positions[mesh.triangles]
+    shortest = np.min([np.linalg.norm(p[:, i] - p[:, (i + 1) % 3], axis=1) for i in range(3)], axis=0)
+    literal = shortest[rng.integers(0, len(shortest), size=(20_000, k))].min(axis=1)
+    for q in (0.25, 0.5, 0.75):
+        assert np.quantile(ours, q) == pytest.approx(np.quantile(literal, q), rel=0.04), q
+
+
+def test_dispatched_by_the_api():
+    from meshreducer.model import Material, Model
+    from meshreducer.simplify.api import simplify_with_info
+
+    model = Model(mesh=sphere(), materials=[Material("m")])
+    out, info = simplify_with_info(model, ratio=0.1, method="shortest-edge", seed=3)
+    assert info["reason"] == "target reached"
+    assert abs(out.mesh.triangle_count - round(0.1 * model.mesh.triangle_count)) <= 2
+
+
+def test_growing_the_arrays_on_demand_changes_nothing(monkeypatch):
+    """With no room up front every array grows (or is compacted) mid-run; the output must not change."""
+    mesh = two_material_patchwork()
+    expected, _ = simplify_mesh(mesh, 150, seed=2)
+    monkeypatch.setattr(shortest_edge, "SLACK", 0.0)
+    got, _ = simplify_mesh(mesh, 150, seed=2)
+    for name in ("positions", "normals", "uvs", "triangles", "material_ids"):
+        assert np.array_equal(getattr(expected, name), getattr(got, name)), name
+
+
+def two_material_patchwork() -> Mesh:
+    """The grid with materials in a checkerboard of 4x4 squares and unwelded corners per material, so
+    collapses split vertices."""
+    g = grid(24)
+    square = (g.positions[g.triangles].mean(axis=1)[:, :2] // 4).astype(int)
+    mats = (square[:, 0] + square[:, 1]) % 2
+    corners = g.triangles.ravel()
+    key = np.c_[corners, np.repeat(mats, 3)]
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    v = corners[first]
+    return Mesh(g.positions[v], g.normals[v], g.uvs[v], inverse.reshape(-1, 3), mats)
+
+
+def test_material_borders_split_and_keep_uvs():
+    mesh = two_material_patchwork()
+    out, _ = simplify_mesh(mesh, 300, seed=1)
+    assert_no_degenerate(out)
+    assert set(np.unique(out.material_ids)) == {0, 1}
