@@ -1,0 +1,142 @@
+"""`simplify()`: check the request, turn it into a triangle target, run one method, keep the model around it."""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+
+from ..errors import SimplifyError
+from ..model import Model
+
+log = logging.getLogger(__name__)
+
+METHODS = {"quadric": "quadric", "shortest-edge": "shortest_edge"}  # method name -> module of simplify_mesh
+
+
+def target_triangles(count: int, ratio: float | None, triangles: int | None, max_error: float | None) -> int:
+    """The triangle count asked for (0 when only `max_error` limits), or SimplifyError."""
+    if ratio is not None and triangles is not None:
+        raise SimplifyError("give either ratio or triangles, not both")
+    if ratio is None and triangles is None and max_error is None:
+        raise SimplifyError("give one of ratio, triangles or max_error")
+    if max_error is not None and not (
+        isinstance(max_error, int | float) and math.isfinite(max_error) and max_error >= 0
+    ):
+        raise SimplifyError(
+            f"max_error must be a finite number >= 0 (a fraction of the bounding-box diagonal), got {max_error!r}"
+        )
+    if ratio is not None:
+        if isinstance(ratio, bool) or not isinstance(ratio, int | float) or not (0.0 < ratio <= 1.0):
+            raise SimplifyError(f"ratio must be in (0, 1] (the fraction of triangles kept), got {ratio!r}")
+        return max(1, round(ratio * count)) if count else 0
+    if triangles is not None:
+        if isinstance(triangles, bool) or not isinstance(triangles, int) or triangles < 1:
+            raise SimplifyError(f"triangles must be a whole number >= 1, got {triangles!r}")
+        if triangles > count:
+            raise SimplifyError(f"triangles={triangles} is more than the model has ({count})")
+        return triangles
+    return 0
+
+
+def simplify_with_info(
+    model: Model,
+    *,
+    ratio: float | None = None,
+    triangles: int | None = None,
+    max_error: float | None = None,
+    method: str = "quadric",
+    seed: int = 0,
+    progress: Callable[[float], None] | None = None,
+    cancel: threading.Event | None = None,
+    **method_options,
+) -> tuple[Model, dict]:
+    """Like `simplify`, and also the method's info dict, for summaries (the CLI's "before -> after" line).
+
+    Keys for every method: ``reason`` ("target reached", "max error reached" or "no collapse possible:
+    <why>"), ``triangles_in``, ``triangles``, ``target``, ``method``, ``seconds`` and ``error``: the
+    method's own error estimate relative to the bounding-box diagonal (quadric: the largest RMS distance
+    to the planes of a collapse; shortest-edge: the longest edge collapsed). Method options (`**method_options`):
+    quadric takes uv_weight, normal_weight, border_weight, seam_weight, normalize_cost, strategy
+    ("passes" or "heap") and relax_seams; shortest-edge takes samples.
+    """
+    if method not in METHODS:
+        raise SimplifyError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    mesh = model.mesh
+    target = target_triangles(mesh.triangle_count, ratio, triangles, max_error)
+    module = importlib.import_module(f".{METHODS[method]}", __package__)
+    simplify_mesh = module.simplify_mesh
+    accepted = {
+        name
+        for name, p in inspect.signature(simplify_mesh).parameters.items()
+        if p.kind == inspect.Parameter.KEYWORD_ONLY
+    } - {"max_error_abs", "seed", "progress", "cancel"}
+    unknown = sorted(set(method_options) - accepted)
+    if unknown:
+        raise SimplifyError(f"method {method!r} has no option {unknown[0]!r}; it takes {sorted(accepted)}")
+    diagonal = mesh.diagonal()
+    max_error_abs = None if max_error is None else max_error * (diagonal if diagonal > 0 else 1.0)
+    if mesh.triangle_count == 0:
+        info = {
+            "reason": "no collapse possible: the mesh has no triangles",
+            "triangles": 0,
+            "triangles_in": 0,
+        }
+        info.update(target=0, method=method, error=0.0, seconds=0.0)
+        return model.with_mesh(mesh.copy()), info
+    started = time.perf_counter()
+    new_mesh, info = simplify_mesh(
+        mesh,
+        target,
+        max_error_abs=max_error_abs,
+        seed=seed,
+        progress=progress,
+        cancel=cancel,
+        **method_options,
+    )
+    info = dict(info)
+    info.setdefault("seconds", time.perf_counter() - started)
+    info.setdefault("triangles", new_mesh.triangle_count)
+    info["triangles_in"] = mesh.triangle_count
+    info["target"] = target
+    info["method"] = method
+    if "error" in info and diagonal > 0:
+        info["error"] = float(info["error"]) / diagonal
+    return model.with_mesh(new_mesh), info
+
+
+def simplify(
+    model: Model,
+    *,
+    ratio: float | None = None,
+    triangles: int | None = None,
+    max_error: float | None = None,
+    method: str = "quadric",
+    seed: int = 0,
+    progress: Callable[[float], None] | None = None,
+    cancel: threading.Event | None = None,
+    **method_options,
+) -> Model:
+    """A model with fewer triangles and the same materials, skeleton and animations.
+
+    Exactly one of `ratio` (fraction of triangles kept, in (0, 1]) and `triangles` (the count), or
+    `max_error` (relative to the bounding-box diagonal) alone or with one of them. The target is met to
+    within 2 triangles unless topology forbids it; then a warning says why. Deterministic for a seed.
+    `progress(fraction)` is called with rising values 0..1; setting `cancel` raises `Cancelled`.
+    """
+    result, _ = simplify_with_info(
+        model,
+        ratio=ratio,
+        triangles=triangles,
+        max_error=max_error,
+        method=method,
+        seed=seed,
+        progress=progress,
+        cancel=cancel,
+        **method_options,
+    )
+    return result

@@ -1,0 +1,1284 @@
+"""Quadric-error edge collapse that keeps uv seams, hard edges, material borders and skin weights.
+
+Based on:
+- Michael Garland, Paul S. Heckbert. Surface simplification using quadric error metrics. SIGGRAPH 1997
+  (area-weighted face-plane quadrics, optimal placement, border planes);
+- Hugues Hoppe. New quadric metric for simplifying meshes with appearance attributes. IEEE Vis 1999,
+  and Hoppe, Marschner. Efficient minimization of new quadric metric ... 2000 (attribute quadrics whose
+  attribute unknowns are eliminated, leaving a 3x3 system for the position);
+- Tamal K. Dey, Herbert Edelsbrunner et al. Topology preserving edge contraction. 1999 (link condition);
+- meshoptimizer's simplifier (Arseny Kapoulkine): vertex kinds, seams as wedge pairs that move together,
+  the ~75 degree flip test.
+
+Collapses are ordered by cost in one of two ways (option `strategy`):
+- "passes" (default, meshoptimizer's scheme): rank every edge, radix-sort, perform collapses in cost order,
+  each vertex at most once per pass, until the pass's error goal; the next pass re-evaluates only the
+  edges whose ends changed. Measured on the 900k-triangle bunny to 2%: less than half the heap's time
+  (3.2 s vs 7.6 s CPU) and a lower Hausdorff distance (0.106% vs 0.129% of the diagonal, RMS equal).
+- "heap": a binary heap with lazy deletion (an entry remembers the stamps of its two vertices and is dropped
+  when either changed), re-ranking the edges around each collapse: the strict greedy order.
+Either way the driver (`simplify_mesh`) runs named passes: weld -> build corner lists -> classify
+vertices -> fill quadrics -> rank edges -> collapse (progress and cancel between chunks) -> compact.
+Every collapse is re-evaluated and checked by the guards on the current mesh just before it is done.
+
+Cost of collapsing edge (s -> d) at position p with attributes a(u) = lerp(a_s, a_d, u):
+  E = Qs(p) + Qd(p) + sum over wedge pairs (ws, wd) of (Aws + Awd)(p, a(u))
+where Q(p) = p^T A p + 2 b.p + c accumulates area-weighted planes (faces, plus planes through border and
+seam edges), and A(p, s) = sum_faces area * |g.p + d - s|^2 the per-wedge attribute quadric. Quadrics
+only add up, so a later step can add quadrics of other position sets (animation poses) to the same arrays.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from .._jit import jit
+from ..errors import Cancelled
+from ..model import Mesh
+from .topology import (
+    BORDER,
+    COMPLEX,
+    LOCKED,
+    MANIFOLD,
+    OPEN_BORDER,
+    SEAM,
+    build_corner_lists,
+    classify_vertices,
+    weld_rows,
+)
+from .weights import blend_links
+
+log = logging.getLogger(__name__)
+
+# divisions are guarded where it matters: no Python exception checks in the kernels
+kernel = jit(error_model="numpy")
+
+QN = 11  # geometric quadric: a00 a11 a22 a01 a02 a12 b0 b1 b2 c w (w = summed area)
+AQ0 = 11  # attribute quadric head: M (6, as above), bvec (3), c, W; then per channel G (3), D
+
+FLIP_COS = 0.25  # a triangle whose normal turns by more than ~75 degrees counts as flipped
+REGULARIZE = 1e-4  # pull toward the edge midpoint along directions the quadric leaves free
+
+# run_collapses status
+_TARGET, _CHUNK, _EXHAUSTED, _FULL = 0, 1, 2, 3
+# st (int64 state) slots
+(
+    _HSIZE,
+    _POOL,
+    _LIVE,
+    _DONE,
+    _REJ_FLIP,
+    _REJ_LINK,
+    _REJ_ERROR,
+    _REJ_RULE,
+    _SINCE,
+    _TAG,
+    _OVERFLOW,
+    _PASS_REMOVED,
+    _RELAXED,
+) = range(13)
+
+
+# ---------------------------------------------------------------- quadrics
+
+
+@kernel
+def fill_face_quadrics(pos, tri_pos, tri_alive, q):
+    """Add every live triangle's area-weighted plane to its three position vertices' quadrics."""
+    for t in range(tri_alive.shape[0]):
+        if not tri_alive[t]:
+            continue
+        i0, i1, i2 = tri_pos[3 * t], tri_pos[3 * t + 1], tri_pos[3 * t + 2]
+        ex, ey, ez = pos[i1, 0] - pos[i0, 0], pos[i1, 1] - pos[i0, 1], pos[i1, 2] - pos[i0, 2]
+        fx, fy, fz = pos[i2, 0] - pos[i0, 0], pos[i2, 1] - pos[i0, 1], pos[i2, 2] - pos[i0, 2]
+        nx, ny, nz = ey * fz - ez * fy, ez * fx - ex * fz, ex * fy - ey * fx
+        length = math.sqrt(nx * nx + ny * ny + nz * nz)
+        if length == 0.0:
+            continue
+        nx, ny, nz = nx / length, ny / length, nz / length
+        d = -(nx * pos[i0, 0] + ny * pos[i0, 1] + nz * pos[i0, 2])
+        w = 0.5 * length
+        for v in (i0, i1, i2):
+            _add_plane(q, v, nx, ny, nz, d, w, w)
+
+
+@kernel
+def _add_plane(q, v, nx, ny, nz, d, w, area):
+    q[v, 0] += w * nx * nx
+    q[v, 1] += w * ny * ny
+    q[v, 2] += w * nz * nz
+    q[v, 3] += w * nx * ny
+    q[v, 4] += w * nx * nz
+    q[v, 5] += w * ny * nz
+    q[v, 6] += w * d * nx
+    q[v, 7] += w * d * ny
+    q[v, 8] += w * d * nz
+    q[v, 9] += w * d * d
+    q[v, 10] += area
+
+
+@kernel
+def fill_edge_quadrics(pos, tri_pos, tri_alive, open_edge, border_weight, seam_weight, q):
+    """Planes through border and seam edges, perpendicular to their triangle, so those lines keep shape."""
+    for c in range(open_edge.shape[0]):
+        if open_edge[c] == 0 or not tri_alive[c // 3]:
+            continue
+        t = c // 3
+        k = c - 3 * t
+        i0 = tri_pos[c]
+        i1 = tri_pos[3 * t + (k + 1) % 3]
+        i2 = tri_pos[3 * t + (k + 2) % 3]
+        ex, ey, ez = pos[i1, 0] - pos[i0, 0], pos[i1, 1] - pos[i0, 1], pos[i1, 2] - pos[i0, 2]
+        fx, fy, fz = pos[i2, 0] - pos[i0, 0], pos[i2, 1] - pos[i0, 1], pos[i2, 2] - pos[i0, 2]
+        nx, ny, nz = ey * fz - ez * fy, ez * fx - ex * fz, ex * fy - ey * fx
+        px, py, pz = ey * nz - ez * ny, ez * nx - ex * nz, ex * ny - ey * nx  # in the face, across the edge
+        length = math.sqrt(px * px + py * py + pz * pz)
+        if length == 0.0:
+            continue
+        px, py, pz = px / length, py / length, pz / length
+        d = -(px * pos[i0, 0] + py * pos[i0, 1] + pz * pos[i0, 2])
+        w = (border_weight if open_edge[c] == OPEN_BORDER else seam_weight) * (ex * ex + ey * ey + ez * ez)
+        _add_plane(q, i0, px, py, pz, d, w, 0.0)
+        _add_plane(q, i1, px, py, pz, d, w, 0.0)
+
+
+@kernel
+def fill_attribute_quadrics(pos, tri_pos, tri_wedge, tri_alive, att, scale, aq):
+    """Hoppe's attribute quadric per wedge: area * sum_j |g_j.p + d_j - s_j|^2 over its faces.
+
+    s_j(p) = g_j.p + d_j is channel j interpolated linearly over the face (g_j in the face plane).
+    """
+    m = att.shape[1]
+    for t in range(tri_alive.shape[0]):
+        if not tri_alive[t]:
+            continue
+        i0, i1, i2 = tri_pos[3 * t], tri_pos[3 * t + 1], tri_pos[3 * t + 2]
+        ex, ey, ez = pos[i1, 0] - pos[i0, 0], pos[i1, 1] - pos[i0, 1], pos[i1, 2] - pos[i0, 2]
+        fx, fy, fz = pos[i2, 0] - pos[i0, 0], pos[i2, 1] - pos[i0, 1], pos[i2, 2] - pos[i0, 2]
+        a11 = ex * ex + ey * ey + ez * ez
+        a12 = ex * fx + ey * fy + ez * fz
+        a22 = fx * fx + fy * fy + fz * fz
+        det = a11 * a22 - a12 * a12
+        if det <= 1e-30:
+            continue
+        w = 0.5 * math.sqrt(det)
+        w0, w1, w2 = tri_wedge[3 * t], tri_wedge[3 * t + 1], tri_wedge[3 * t + 2]
+        for j in range(m):
+            s0 = att[w0, j] * scale[j]
+            d1 = att[w1, j] * scale[j] - s0
+            d2 = att[w2, j] * scale[j] - s0
+            alpha = (a22 * d1 - a12 * d2) / det
+            beta = (a11 * d2 - a12 * d1) / det
+            gx, gy, gz = alpha * ex + beta * fx, alpha * ey + beta * fy, alpha * ez + beta * fz
+            d = s0 - (gx * pos[i0, 0] + gy * pos[i0, 1] + gz * pos[i0, 2])
+            for wv in (w0, w1, w2):
+                aq[wv, 0] += w * gx * gx
+                aq[wv, 1] += w * gy * gy
+                aq[wv, 2] += w * gz * gz
+                aq[wv, 3] += w * gx * gy
+                aq[wv, 4] += w * gx * gz
+                aq[wv, 5] += w * gy * gz
+                aq[wv, 6] += w * d * gx
+                aq[wv, 7] += w * d * gy
+                aq[wv, 8] += w * d * gz
+                aq[wv, 9] += w * d * d
+                o = AQ0 + 4 * j
+                aq[wv, o] += w * gx
+                aq[wv, o + 1] += w * gy
+                aq[wv, o + 2] += w * gz
+                aq[wv, o + 3] += w * d
+        for wv in (w0, w1, w2):
+            aq[wv, 10] += w
+
+
+@kernel
+def _quadric_error(q, v, x, y, z):
+    return (
+        q[v, 0] * x * x
+        + q[v, 1] * y * y
+        + q[v, 2] * z * z
+        + 2.0 * (q[v, 3] * x * y + q[v, 4] * x * z + q[v, 5] * y * z)
+        + 2.0 * (q[v, 6] * x + q[v, 7] * y + q[v, 8] * z)
+        + q[v, 9]
+    )
+
+
+@kernel
+def _attribute_error(aq, att, scale, ws, wd, u, x, y, z):
+    """(Aws + Awd)(p, lerp(a_ws, a_wd, u)): the attribute part of a wedge pair's cost."""
+    e = _quadric_error(aq, ws, x, y, z) + _quadric_error(aq, wd, x, y, z)
+    big_w = aq[ws, 10] + aq[wd, 10]
+    for j in range(att.shape[1]):
+        if scale[j] == 0.0:
+            continue
+        s = ((1.0 - u) * att[ws, j] + u * att[wd, j]) * scale[j]
+        o = AQ0 + 4 * j
+        pred = (
+            (aq[ws, o] + aq[wd, o]) * x
+            + (aq[ws, o + 1] + aq[wd, o + 1]) * y
+            + (aq[ws, o + 2] + aq[wd, o + 2]) * z
+            + aq[ws, o + 3]
+            + aq[wd, o + 3]
+        )
+        e += big_w * s * s - 2.0 * s * pred
+    return e
+
+
+# ---------------------------------------------------------------- one collapse
+
+
+@kernel
+def _corner_of(tri_pos, t, v):
+    if tri_pos[3 * t] == v:
+        return 3 * t
+    if tri_pos[3 * t + 1] == v:
+        return 3 * t + 1
+    return 3 * t + 2
+
+
+@kernel
+def _edge_triangles(a, b, head, nxt, tri_pos, tri_alive):
+    """How many live triangles have edge a-b, and the first two of them."""
+    nt = 0
+    t0 = -1
+    t1 = -1
+    c = head[a]
+    while c >= 0:
+        t = c // 3
+        if tri_alive[t] and (tri_pos[3 * t] == b or tri_pos[3 * t + 1] == b or tri_pos[3 * t + 2] == b):
+            if nt == 0:
+                t0 = t
+            else:
+                t1 = t
+            nt += 1
+        c = nxt[c]
+    return nt, t0, t1
+
+
+@kernel
+def collapse_rule(ks, kd, nt, seam_edge, relaxed):
+    """May a vertex of kind ks move onto one of kind kd across an edge with nt triangles?"""
+    fixed = kd in (LOCKED, COMPLEX)
+    if ks == MANIFOLD:  # anywhere, across an interior edge
+        return nt == 2 and not seam_edge
+    if ks == BORDER:  # only along its border
+        return nt == 1 and (kd == BORDER or fixed)
+    if ks == SEAM:  # only along its seam, the wedge pair together
+        return nt == 2 and seam_edge and (kd == SEAM or fixed)
+    if ks == COMPLEX:  # once seams are relaxed, onto a neighbour whose wedges take all of its own
+        return relaxed
+    return False  # LOCKED never moves
+
+
+@kernel
+def _cost(q, aq, att, scale, use_attr, s, d, ws0, wd0, ws1, wd1, npairs, u, x, y, z):
+    e = _quadric_error(q, s, x, y, z) + _quadric_error(q, d, x, y, z)
+    if use_attr:
+        e += _attribute_error(aq, att, scale, ws0, wd0, u, x, y, z)
+        if npairs == 2:
+            e += _attribute_error(aq, att, scale, ws1, wd1, u, x, y, z)
+    return e
+
+
+@kernel
+def _reduce_pair(aq, scale, ws, wd, m, acc):
+    """Add a wedge pair's attribute quadric with its attributes minimised out (Hoppe 2000) to acc."""
+    for i in range(9):
+        acc[i] += aq[ws, i] + aq[wd, i]
+    big_w = aq[ws, 10] + aq[wd, 10]
+    if big_w <= 0.0:
+        return
+    for j in range(m):
+        if scale[j] == 0.0:
+            continue
+        o = AQ0 + 4 * j
+        gx = aq[ws, o] + aq[wd, o]
+        gy = aq[ws, o + 1] + aq[wd, o + 1]
+        gz = aq[ws, o + 2] + aq[wd, o + 2]
+        gd = aq[ws, o + 3] + aq[wd, o + 3]
+        acc[0] -= gx * gx / big_w
+        acc[1] -= gy * gy / big_w
+        acc[2] -= gz * gz / big_w
+        acc[3] -= gx * gy / big_w
+        acc[4] -= gx * gz / big_w
+        acc[5] -= gy * gz / big_w
+        acc[6] -= gx * gd / big_w
+        acc[7] -= gy * gd / big_w
+        acc[8] -= gz * gd / big_w
+
+
+@kernel
+def _solve(acc, r, mx, my, mz):
+    """Minimise p^T A p + 2 b.p + r |p - m|^2 (A, b in acc); (False, ...) when A + r I is ill-conditioned."""
+    a00, a11, a22 = acc[0] + r, acc[1] + r, acc[2] + r
+    a01, a02, a12 = acc[3], acc[4], acc[5]
+    b0, b1, b2 = -(acc[6] - r * mx), -(acc[7] - r * my), -(acc[8] - r * mz)
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    size = (a00 + a11 + a22) / 3.0
+    if not (size > 0.0 and det > 1e-9 * size * size * size):
+        return False, 0.0, 0.0, 0.0
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    px = (c00 * b0 + c01 * b1 + c02 * b2) / det
+    py = (c01 * b0 + c11 * b1 + c12 * b2) / det
+    pz = (c02 * b0 + c12 * b1 + c22 * b2) / det
+    return True, px, py, pz
+
+
+# inlined into its callers: a call passing seventeen arrays cost more than the evaluation itself
+@jit(error_model="numpy", inline="always")
+def evaluate_edge(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, nxt, tri_pos, tri_wedge,
+                  tri_alive, acc, full, relaxed):  # fmt: skip
+    """The best allowed collapse of edge a-b; `full` also finds the edge's triangles and wedges.
+
+    Returns (ok, cost, error, src, dst, x, y, z, u, nt, t0, t1, ws0, wd0, ws1, wd1): src moves into dst,
+    both end at (x, y, z); attributes become lerp(src, dst, u); t0, t1 are the nt triangles on the edge.
+    """
+    bad = (False, 0.0, 0.0, a, b, 0.0, 0.0, 0.0, 0.0, 0, -1, -1, -1, -1, -1, -1)
+    ka = kind[a]
+    kb = kind[b]
+    nt = 0
+    t0 = -1
+    t1 = -1
+    wa0 = wb0 = wa1 = wb1 = -1
+    if not full and not use_attr and (ka == MANIFOLD or kb == MANIFOLD):
+        nt = 2  # a manifold vertex's edges are interior and no seam: ranking needs no more
+    else:
+        nt, t0, t1 = _edge_triangles(a, b, head, nxt, tri_pos, tri_alive)
+        if nt == 0 or nt > 2:
+            return bad
+        wa0 = tri_wedge[_corner_of(tri_pos, t0, a)]
+        wb0 = tri_wedge[_corner_of(tri_pos, t0, b)]
+        wa1 = wa0
+        wb1 = wb0
+        if nt == 2:
+            wa1 = tri_wedge[_corner_of(tri_pos, t1, a)]
+            wb1 = tri_wedge[_corner_of(tri_pos, t1, b)]
+    split_a = wa0 != wa1
+    split_b = wb0 != wb1
+    if split_a != split_b:
+        return bad  # a seam that ends on this edge: moving either end would tear or close it
+    seam_edge = split_a
+    ab = collapse_rule(ka, kb, nt, seam_edge, relaxed)
+    ba = collapse_rule(kb, ka, nt, seam_edge, relaxed)
+    if not ab and not ba:
+        return bad
+    optimal = ab and ba and ka == kb and ka != COMPLEX  # the result may go where the quadric says
+    flip = ba  # relabel the shorter corner list when either way is allowed
+    if optimal:
+        flip = vcount[b] < vcount[a] or (vcount[b] == vcount[a] and b < a)
+    elif ab and ba:  # either end may stay: keep the one whose position costs less
+        bx, by, bz = pos[b, 0], pos[b, 1], pos[b, 2]
+        ax, ay, az = pos[a, 0], pos[a, 1], pos[a, 2]
+        at_b = _quadric_error(q, a, bx, by, bz) + _quadric_error(q, b, bx, by, bz)
+        at_a = _quadric_error(q, a, ax, ay, az) + _quadric_error(q, b, ax, ay, az)
+        flip = at_a < at_b
+    if flip:
+        s, d = b, a
+        ws0, wd0, ws1, wd1 = wb0, wa0, wb1, wa1
+    else:
+        s, d = a, b
+        ws0, wd0, ws1, wd1 = wa0, wb0, wa1, wb1
+    npairs = 2 if seam_edge else 1
+    sx, sy, sz = pos[s, 0], pos[s, 1], pos[s, 2]
+    dx, dy, dz = pos[d, 0], pos[d, 1], pos[d, 2]
+    ex, ey, ez = dx - sx, dy - sy, dz - sz
+    len2 = ex * ex + ey * ey + ez * ez
+    x, y, z, u = dx, dy, dz, 1.0
+    solved = False
+    if optimal and ka != MANIFOLD:  # border and seam vertices slide along their line only
+        e0 = _cost(q, aq, att, scale, use_attr, s, d, ws0, wd0, ws1, wd1, npairs, 0.0, sx, sy, sz)
+        e1 = _cost(q, aq, att, scale, use_attr, s, d, ws0, wd0, ws1, wd1, npairs, 1.0, dx, dy, dz)
+        mx, my, mz = 0.5 * (sx + dx), 0.5 * (sy + dy), 0.5 * (sz + dz)
+        em = _cost(q, aq, att, scale, use_attr, s, d, ws0, wd0, ws1, wd1, npairs, 0.5, mx, my, mz)
+        alpha = 2.0 * (e0 + e1) - 4.0 * em  # E(u) = alpha u^2 + beta u + e0 along the edge
+        beta = 4.0 * em - 3.0 * e0 - e1
+        u = 0.0 if e0 < e1 else 1.0
+        if alpha > 0.0:
+            inner = min(max(-beta / (2.0 * alpha), 0.0), 1.0)
+            e_inner = alpha * inner * inner + beta * inner + e0
+            # keep the end (a corner, an exact seam) unless clearly worse
+            if e_inner * 1.05 + 1e-18 < min(e0, e1):
+                u = inner
+        x, y, z = sx + u * ex, sy + u * ey, sz + u * ez
+    elif optimal:
+        for i in range(9):
+            acc[i] = q[s, i] + q[d, i]
+        if use_attr:
+            m = att.shape[1]
+            _reduce_pair(aq, scale, ws0, wd0, m, acc)
+            if npairs == 2:
+                _reduce_pair(aq, scale, ws1, wd1, m, acc)
+        mx, my, mz = 0.5 * (sx + dx), 0.5 * (sy + dy), 0.5 * (sz + dz)
+        found, px, py, pz = _solve(acc, 0.0, mx, my, mz)
+        if not found:  # some directions are free (flat or cylindrical): take the point nearest the middle
+            found, px, py, pz = _solve(acc, REGULARIZE * (q[s, 10] + q[d, 10]), mx, my, mz)
+        if found:
+            ox, oy, oz = px - mx, py - my, pz - mz
+            if ox * ox + oy * oy + oz * oz <= len2:  # stays in the edge's neighbourhood
+                x, y, z = px, py, pz
+                u = ((px - sx) * ex + (py - sy) * ey + (pz - sz) * ez) / len2 if len2 > 0.0 else 0.5
+                u = min(max(u, 0.0), 1.0)
+                solved = True
+        if not solved:  # the better of the endpoints and the midpoint
+            best = _cost(q, aq, att, scale, use_attr, s, d, ws0, wd0, ws1, wd1, npairs, 1.0, dx, dy, dz)
+            e_s = _cost(q, aq, att, scale, use_attr, s, d, ws0, wd0, ws1, wd1, npairs, 0.0, sx, sy, sz)
+            if e_s < best:
+                best = e_s
+                x, y, z, u = sx, sy, sz, 0.0
+            e_m = _cost(q, aq, att, scale, use_attr, s, d, ws0, wd0, ws1, wd1, npairs, 0.5, mx, my, mz)
+            if e_m < best:
+                x, y, z, u = mx, my, mz, 0.5
+    area = q[s, 10] + q[d, 10]
+    geometric = _quadric_error(q, s, x, y, z) + _quadric_error(q, d, x, y, z)
+    cost = geometric
+    if use_attr:
+        cost += _attribute_error(aq, att, scale, ws0, wd0, u, x, y, z)
+        if npairs == 2:
+            cost += _attribute_error(aq, att, scale, ws1, wd1, u, x, y, z)
+    error = math.sqrt(max(geometric, 0.0) / area) if area > 0.0 else 0.0
+    if normalize and area > 0.0:
+        cost /= area
+    cost = max(cost, 0.0)
+    return (True, cost, error, s, d, x, y, z, u, nt, t0, t1, ws0, wd0, ws1, wd1)
+
+
+@kernel
+def rank_cost(a, b, pos, q, kind, normalize):
+    """The cost of edge a-b when one end is MANIFOLD and attributes play no part: evaluate_edge's answer
+    without its adjacency walk, for ranking (the chosen collapse is evaluated in full before it is done)."""
+    ka = kind[a]
+    kb = kind[b]
+    if ka == MANIFOLD and kb == MANIFOLD:
+        a00 = q[a, 0] + q[b, 0]
+        a11 = q[a, 1] + q[b, 1]
+        a22 = q[a, 2] + q[b, 2]
+        a01 = q[a, 3] + q[b, 3]
+        a02 = q[a, 4] + q[b, 4]
+        a12 = q[a, 5] + q[b, 5]
+        b0 = q[a, 6] + q[b, 6]
+        b1 = q[a, 7] + q[b, 7]
+        b2 = q[a, 8] + q[b, 8]
+        sx, sy, sz = pos[a, 0], pos[a, 1], pos[a, 2]
+        dx, dy, dz = pos[b, 0], pos[b, 1], pos[b, 2]
+        mx, my, mz = 0.5 * (sx + dx), 0.5 * (sy + dy), 0.5 * (sz + dz)
+        len2 = (dx - sx) ** 2 + (dy - sy) ** 2 + (dz - sz) ** 2
+        r = 0.0
+        found = False
+        px = py = pz = 0.0
+        for attempt in range(2):
+            if attempt == 1:
+                r = REGULARIZE * (q[a, 10] + q[b, 10])
+            c00 = (a11 + r) * (a22 + r) - a12 * a12
+            c01 = a02 * a12 - a01 * (a22 + r)
+            c02 = a01 * a12 - a02 * (a11 + r)
+            det = (a00 + r) * c00 + a01 * c01 + a02 * c02
+            size = (a00 + a11 + a22 + 3.0 * r) / 3.0
+            if size > 0.0 and det > 1e-9 * size * size * size:
+                c11 = (a00 + r) * (a22 + r) - a02 * a02
+                c12 = a01 * a02 - (a00 + r) * a12
+                c22 = (a00 + r) * (a11 + r) - a01 * a01
+                r0, r1, r2 = -(b0 - r * mx), -(b1 - r * my), -(b2 - r * mz)
+                px = (c00 * r0 + c01 * r1 + c02 * r2) / det
+                py = (c01 * r0 + c11 * r1 + c12 * r2) / det
+                pz = (c02 * r0 + c12 * r1 + c22 * r2) / det
+                found = True
+                break
+        if found and (px - mx) ** 2 + (py - my) ** 2 + (pz - mz) ** 2 <= len2:
+            e = _quadric_error(q, a, px, py, pz) + _quadric_error(q, b, px, py, pz)
+        else:
+            e = min(
+                _quadric_error(q, a, dx, dy, dz) + _quadric_error(q, b, dx, dy, dz),
+                _quadric_error(q, a, sx, sy, sz) + _quadric_error(q, b, sx, sy, sz),
+                _quadric_error(q, a, mx, my, mz) + _quadric_error(q, b, mx, my, mz),
+            )
+    elif ka == MANIFOLD:  # onto b, which may not move
+        e = _quadric_error(q, a, pos[b, 0], pos[b, 1], pos[b, 2]) + _quadric_error(
+            q, b, pos[b, 0], pos[b, 1], pos[b, 2]
+        )
+    else:
+        e = _quadric_error(q, a, pos[a, 0], pos[a, 1], pos[a, 2]) + _quadric_error(
+            q, b, pos[a, 0], pos[a, 1], pos[a, 2]
+        )
+    if normalize:
+        area = q[a, 10] + q[b, 10]
+        if area > 0.0:
+            e /= area
+    return max(e, 0.0)
+
+
+@kernel
+def _wedges_pair_up(s, ws0, ws1, head, nxt, tri_wedge, tri_alive):
+    """Every live corner of s carries one of the two wedges that the edge's triangles map."""
+    c = head[s]
+    while c >= 0:
+        if tri_alive[c // 3]:
+            w = tri_wedge[c]
+            if w != ws0 and w != ws1:
+                return False
+        c = nxt[c]
+    return True
+
+
+@kernel
+def _has_triangle(v, c1, c2, head, nxt, tri_pos, tri_alive):
+    c = head[v]
+    while c >= 0:
+        t = c // 3
+        if tri_alive[t]:
+            i0, i1, i2 = tri_pos[3 * t], tri_pos[3 * t + 1], tri_pos[3 * t + 2]
+            if (i0 == c1 or i1 == c1 or i2 == c1) and (i0 == c2 or i1 == c2 or i2 == c2):
+                return True
+        c = nxt[c]
+    return False
+
+
+@kernel
+def _link_condition(s, d, nt, t0, t1, head, nxt, tri_pos, tri_alive, mark, mark2, tag):
+    """Link(s) and link(d) meet exactly in link(s-d): the nt apexes of the edge's triangles, no edge."""
+    c = head[s]
+    while c >= 0:
+        t = c // 3
+        if tri_alive[t]:
+            for k in range(3):
+                mark[tri_pos[3 * t + k]] = tag
+        c = nxt[c]
+    common = 0
+    c = head[d]
+    while c >= 0:
+        t = c // 3
+        if tri_alive[t]:
+            for k in range(3):
+                v = tri_pos[3 * t + k]
+                if v != s and v != d and mark[v] == tag and mark2[v] != tag:
+                    mark2[v] = tag
+                    common += 1
+        c = nxt[c]
+    if common != nt:
+        return False
+    if (
+        nt == 2
+    ):  # nor in the edge between the apexes: triangles (s, c1, c2) and (d, c1, c2) would fold together
+        c1 = tri_pos[3 * t0] + tri_pos[3 * t0 + 1] + tri_pos[3 * t0 + 2] - s - d
+        c2 = tri_pos[3 * t1] + tri_pos[3 * t1 + 1] + tri_pos[3 * t1 + 2] - s - d
+        if _has_triangle(s, c1, c2, head, nxt, tri_pos, tri_alive) and _has_triangle(
+            d, c1, c2, head, nxt, tri_pos, tri_alive
+        ):
+            return False
+    return True
+
+
+@kernel
+def _flips(v, other, x, y, z, pos, head, nxt, tri_pos, tri_alive, ref):
+    """Would moving v to (x, y, z) turn a triangle of v (one without `other`) by more than ~75 degrees?"""
+    c = head[v]
+    while c >= 0:
+        t = c // 3
+        if tri_alive[t]:
+            k = c - 3 * t
+            i1 = tri_pos[3 * t + (k + 1) % 3]
+            i2 = tri_pos[3 * t + (k + 2) % 3]
+            if i1 != other and i2 != other:
+                e1x, e1y, e1z = pos[i1, 0] - pos[v, 0], pos[i1, 1] - pos[v, 1], pos[i1, 2] - pos[v, 2]
+                e2x, e2y, e2z = pos[i2, 0] - pos[v, 0], pos[i2, 1] - pos[v, 1], pos[i2, 2] - pos[v, 2]
+                n0x, n0y, n0z = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
+                e1x, e1y, e1z = pos[i1, 0] - x, pos[i1, 1] - y, pos[i1, 2] - z
+                e2x, e2y, e2z = pos[i2, 0] - x, pos[i2, 1] - y, pos[i2, 2] - z
+                n1x, n1y, n1z = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
+                l0 = n0x * n0x + n0y * n0y + n0z * n0z
+                if l0 > 0.0:
+                    l1 = n1x * n1x + n1y * n1y + n1z * n1z
+                    dot = n0x * n1x + n0y * n1y + n0z * n1z
+                    if dot <= FLIP_COS * math.sqrt(l0 * l1):
+                        return True
+                    # many small turns add up: never face away from the triangle's input orientation
+                    if n1x * ref[t, 0] + n1y * ref[t, 1] + n1z * ref[t, 2] <= 0.0:
+                        return True
+        c = nxt[c]
+    return False
+
+
+# ---------------------------------------------------------------- heap of candidate collapses
+
+
+@kernel
+def _sift_down(hkey, hid, size, i):
+    key = hkey[i]
+    ident = hid[i]
+    while True:
+        child = 2 * i + 1
+        if child >= size:
+            break
+        if child + 1 < size and hkey[child + 1] < hkey[child]:
+            child += 1
+        if hkey[child] >= key:
+            break
+        hkey[i] = hkey[child]
+        hid[i] = hid[child]
+        i = child
+    hkey[i] = key
+    hid[i] = ident
+
+
+@kernel
+def _heap_push(hkey, hid, size, key, ident):
+    i = size
+    while i > 0:
+        parent = (i - 1) >> 1
+        if hkey[parent] <= key:
+            break
+        hkey[i] = hkey[parent]
+        hid[i] = hid[parent]
+        i = parent
+    hkey[i] = key
+    hid[i] = ident
+
+
+@kernel
+def _add_candidate(a, b, cost, st, hkey, hid, ea, eb, esa, esb, stamp, sift):
+    e = st[_POOL]
+    if e >= ea.shape[0]:
+        st[_OVERFLOW] = 1  # the caller re-ranks every edge, which brings this one back
+        return
+    st[_POOL] = e + 1
+    ea[e] = a
+    eb[e] = b
+    esa[e] = stamp[a]
+    esb[e] = stamp[b]
+    if sift:
+        _heap_push(hkey, hid, st[_HSIZE], cost, e)
+    else:
+        hkey[st[_HSIZE]] = cost
+        hid[st[_HSIZE]] = e
+    st[_HSIZE] += 1
+
+
+@kernel
+def rank_edges(pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, tail, nxt, tri_pos, tri_wedge,
+               tri_alive, stamp, mark, st, hkey, hid, ea, eb, esa, esb, heapify):  # fmt: skip
+    """(Re)build the candidates from every live edge (a heap if `heapify`); prunes dead corners on the way."""
+    st[_HSIZE] = 0
+    st[_POOL] = 0
+    st[_OVERFLOW] = 0
+    acc = np.zeros(9)
+    for v in range(head.shape[0]):
+        if stamp[v] < 0:
+            continue
+        st[_TAG] += 1
+        tag = st[_TAG]
+        _prune(v, head, tail, nxt, vcount, tri_alive)
+        c = head[v]
+        while c >= 0:
+            t = c // 3
+            for k in range(3):
+                x = tri_pos[3 * t + k]
+                if x > v and mark[x] != tag:
+                    mark[x] = tag
+                    if not use_attr and (kind[v] == MANIFOLD or kind[x] == MANIFOLD):
+                        cost = rank_cost(v, x, pos, q, kind, normalize)
+                    else:
+                        r = evaluate_edge(v, x, pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, nxt,
+                                          tri_pos, tri_wedge, tri_alive, acc, False, st[_RELAXED] != 0)  # fmt: skip
+                        if not r[0]:
+                            st[_REJ_RULE] += 1  # kinds forbid it (locked, seam or border rules)
+                            continue
+                        cost = r[1]
+                    _add_candidate(v, x, cost, st, hkey, hid, ea, eb, esa, esb, stamp, False)
+            c = nxt[c]
+    if heapify:
+        for i in range(st[_HSIZE] // 2 - 1, -1, -1):
+            _sift_down(hkey, hid, st[_HSIZE], i)
+
+
+@kernel
+def rerank_edges(pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, tail, nxt, tri_pos, tri_wedge,
+                 tri_alive, stamp, ranked, mark, st, hkey, hid, ea, eb, esa, esb):  # fmt: skip
+    """Refresh the candidates after a pass: keep those whose two ends did not change since `ranked`, and
+    evaluate afresh only the edges around vertices that did (the survivors of the pass's collapses)."""
+    kept = 0
+    for i in range(st[_HSIZE]):
+        a = ea[i]
+        b = eb[i]
+        if stamp[a] == esa[i] and stamp[b] == esb[i]:
+            hkey[kept] = hkey[i]
+            ea[kept] = a
+            eb[kept] = b
+            esa[kept] = esa[i]
+            esb[kept] = esb[i]
+            kept += 1
+    st[_HSIZE] = kept
+    st[_POOL] = kept
+    acc = np.zeros(9)
+    for v in range(head.shape[0]):
+        if stamp[v] < 0 or stamp[v] == ranked[v]:
+            continue  # gone, or unchanged: its edges to unchanged vertices kept their entries
+        st[_TAG] += 1
+        tag = st[_TAG]
+        mark[v] = tag
+        _prune(v, head, tail, nxt, vcount, tri_alive)
+        c = head[v]
+        while c >= 0:
+            t = c // 3
+            for k in range(3):
+                x = tri_pos[3 * t + k]
+                if mark[x] != tag:
+                    mark[x] = tag
+                    if x < v and stamp[x] != ranked[x]:
+                        continue  # both ends changed: x's turn already did this edge
+                    if not use_attr and (kind[v] == MANIFOLD or kind[x] == MANIFOLD):
+                        cost = rank_cost(v, x, pos, q, kind, normalize)
+                    else:
+                        r = evaluate_edge(v, x, pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, nxt,
+                                          tri_pos, tri_wedge, tri_alive, acc, False, st[_RELAXED] != 0)  # fmt: skip
+                        if not r[0]:
+                            st[_REJ_RULE] += 1  # kinds forbid it (locked, seam or border rules)
+                            continue
+                        cost = r[1]
+                    _add_candidate(v, x, cost, st, hkey, hid, ea, eb, esa, esb, stamp, False)
+            c = nxt[c]
+    for v in range(head.shape[0]):
+        ranked[v] = stamp[v]
+
+
+@kernel
+def _prune(v, head, tail, nxt, vcount, tri_alive):
+    prev = -1
+    c = head[v]
+    while c >= 0:
+        n = nxt[c]
+        if tri_alive[c // 3]:
+            prev = c
+        else:
+            if prev < 0:
+                head[v] = n
+            else:
+                nxt[prev] = n
+            if tail[v] == c:
+                tail[v] = prev
+            vcount[v] -= 1
+        c = n
+
+
+# ---------------------------------------------------------------- the collapse loop
+
+
+@kernel
+def _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, tail, nxt, tri_pos,
+                  tri_wedge, tri_alive, ref, stamp, mark, mark2, st, sf, link_ids, link_w, max_error, acc, new_ids,
+                  new_w):  # fmt: skip
+    """Collapse edge a-b if every guard allows it; returns the surviving vertex, or -1."""
+    r = evaluate_edge(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, nxt, tri_pos,
+                      tri_wedge, tri_alive, acc, True, st[_RELAXED] != 0)  # fmt: skip
+    ok, _, error, s, d, x, y, z, u, nt, t0, t1, ws0, wd0, ws1, wd1 = r
+    if not ok:
+        st[_REJ_RULE] += 1
+        return -1
+    if error > max_error:
+        st[_REJ_ERROR] += 1
+        return -1
+    single = kind[s] == MANIFOLD or kind[s] == BORDER  # one wedge: it maps whole
+    if not single and not _wedges_pair_up(s, ws0, ws1, head, nxt, tri_wedge, tri_alive):
+        st[_REJ_RULE] += 1
+        return -1
+    st[_TAG] += 1
+    if not _link_condition(s, d, nt, t0, t1, head, nxt, tri_pos, tri_alive, mark, mark2, st[_TAG]):
+        st[_REJ_LINK] += 1
+        return -1
+    moves_d = x != pos[d, 0] or y != pos[d, 1] or z != pos[d, 2]
+    if _flips(s, d, x, y, z, pos, head, nxt, tri_pos, tri_alive, ref) or (
+        moves_d and _flips(d, s, x, y, z, pos, head, nxt, tri_pos, tri_alive, ref)
+    ):
+        st[_REJ_FLIP] += 1
+        return -1
+
+    # wedges of s merge into their partners at d, the edge's triangles die, s's corners go to d
+    m = att.shape[1]
+    k_links = link_ids.shape[1]
+    npairs = 2 if ws0 != ws1 else 1
+    for p in range(npairs):
+        ws = ws0 if p == 0 else ws1
+        wd = wd0 if p == 0 else wd1
+        for j in range(m):
+            att[wd, j] = (1.0 - u) * att[ws, j] + u * att[wd, j]
+        if use_attr:
+            for j in range(aq.shape[1]):
+                aq[wd, j] += aq[ws, j]
+        if k_links > 0:
+            blend_links(link_ids[ws], link_w[ws], link_ids[wd], link_w[wd], u, new_ids, new_w)
+            for j in range(k_links):
+                link_ids[wd, j] = new_ids[j]
+                link_w[wd, j] = new_w[j]
+    tri_alive[t0] = False
+    if nt == 2:
+        tri_alive[t1] = False
+    st[_LIVE] -= nt
+    c = head[s]
+    while c >= 0:
+        if tri_alive[c // 3]:
+            tri_pos[c] = d
+            tri_wedge[c] = wd0 if tri_wedge[c] == ws0 else wd1
+        c = nxt[c]
+    if head[s] >= 0:
+        nxt[tail[d]] = head[s]
+        tail[d] = tail[s]
+        vcount[d] += vcount[s]
+    head[s] = -1
+    tail[s] = -1
+    vcount[s] = 0
+    pos[d, 0] = x
+    pos[d, 1] = y
+    pos[d, 2] = z
+    for j in range(QN):
+        q[d, j] += q[s, j]
+    stamp[s] = -1
+    stamp[d] += 1
+    st[_DONE] += 1
+    st[_SINCE] += 1
+    sf[0] = max(sf[0], error)
+    _prune(d, head, tail, nxt, vcount, tri_alive)
+    return d
+
+
+@kernel
+def run_collapses(pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, tail, nxt, tri_pos, tri_wedge,
+                  tri_alive, ref, stamp, mark, mark2, st, sf, hkey, hid, ea, eb, esa, esb, link_ids, link_w,
+                  target, max_error, chunk):  # fmt: skip
+    """Heap strategy: pop collapses cheapest first, perform the valid ones, re-rank around each result."""
+    acc = np.zeros(9)
+    new_ids = np.zeros(max(link_ids.shape[1], 1), dtype=link_ids.dtype)
+    new_w = np.zeros(max(link_ids.shape[1], 1))
+    done = 0
+    while st[_LIVE] > target:
+        if done >= chunk:
+            return _CHUNK  # back to the driver for progress and cancel
+        if st[_OVERFLOW]:
+            return _FULL  # the candidate pool is full: the driver re-ranks
+        if st[_HSIZE] == 0:
+            return _EXHAUSTED  # no candidate left: the driver re-ranks, or stops if nothing changed
+        e = hid[0]
+        st[_HSIZE] -= 1
+        if st[_HSIZE] > 0:
+            hkey[0] = hkey[st[_HSIZE]]
+            hid[0] = hid[st[_HSIZE]]
+            _sift_down(hkey, hid, st[_HSIZE], 0)
+        a = ea[e]
+        b = eb[e]
+        if stamp[a] != esa[e] or stamp[b] != esb[e]:
+            continue  # an end moved since this entry was made
+        d = _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, tail, nxt, tri_pos,
+                          tri_wedge, tri_alive, ref, stamp, mark, mark2, st, sf, link_ids, link_w, max_error, acc,
+                          new_ids, new_w)  # fmt: skip
+        if d < 0:
+            continue
+        done += 1
+        # re-rank the edges around d: their cost changed with d's quadric and position
+        st[_TAG] += 1
+        tag = st[_TAG]
+        mark[d] = tag
+        c = head[d]
+        while c >= 0:
+            t = c // 3
+            for k in range(3):
+                v = tri_pos[3 * t + k]
+                if mark[v] != tag:
+                    mark[v] = tag
+                    if not use_attr and (kind[d] == MANIFOLD or kind[v] == MANIFOLD):
+                        cost = rank_cost(d, v, pos, q, kind, normalize)
+                    else:
+                        r2 = evaluate_edge(d, v, pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head,
+                                           nxt, tri_pos, tri_wedge, tri_alive, acc, False, st[_RELAXED] != 0)  # fmt: skip
+                        if not r2[0]:
+                            continue
+                        cost = r2[1]
+                    _add_candidate(d, v, cost, st, hkey, hid, ea, eb, esa, esb, stamp, True)
+            c = nxt[c]
+    return _TARGET
+
+
+@kernel
+def sort_candidates(hkey, n):
+    """Candidate indices by rising cost: a stable radix sort on the top 32 bits of the (non-negative) costs."""
+    bits = hkey[:n].view(np.uint64)
+    order = np.arange(n, dtype=np.int32)
+    tmp = np.empty(n, dtype=np.int32)
+    for shift in (32, 48):
+        count = np.zeros(65537, dtype=np.int64)
+        for i in range(n):
+            count[((bits[i] >> np.uint64(shift)) & np.uint64(0xFFFF)) + 1] += 1
+        for i in range(65536):
+            count[i + 1] += count[i]
+        for i in range(n):
+            e = order[i]
+            digit = (bits[e] >> np.uint64(shift)) & np.uint64(0xFFFF)
+            tmp[count[digit]] = e
+            count[digit] += 1
+        order, tmp = tmp, order
+    return order
+
+
+@kernel
+def run_pass(pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, tail, nxt, tri_pos, tri_wedge,
+             tri_alive, ref, stamp, mark, mark2, st, sf, hkey, ea, eb, esa, esb, order, link_ids, link_w,
+             target, max_error, goal, start, chunk):  # fmt: skip
+    """Sorted-pass strategy: perform ranked collapses in cost order, each vertex at most once per pass.
+
+    The pass ends at the target, or once costs pass 1.5 x the cost at which the target would be met had
+    no collapse been skipped (the rest waits for the next pass, ranked with fresh costs).
+    """
+    acc = np.zeros(9)
+    new_ids = np.zeros(max(link_ids.shape[1], 1), dtype=link_ids.dtype)
+    new_w = np.zeros(max(link_ids.shape[1], 1))
+    n = order.shape[0]
+    edge_goal = goal // 2  # most collapses remove two triangles
+    error_goal = 1.5 * hkey[order[edge_goal]] if edge_goal < n else np.inf
+    removed = 0
+    done = 0
+    for i in range(start, n):
+        if st[_LIVE] <= target:
+            return n, removed  # the target is met
+        if done >= chunk:
+            return i, removed  # back to the driver for progress and cancel; it resumes at i
+        e = order[i]
+        if hkey[e] > error_goal and st[_PASS_REMOVED] + removed > goal // 6:
+            return n, removed  # dearer collapses wait for the next pass and its fresh costs
+        a = ea[e]
+        b = eb[e]
+        if stamp[a] != esa[e] or stamp[b] != esb[e]:
+            continue  # an end already moved in this pass
+        before = st[_LIVE]
+        d = _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, tail, nxt, tri_pos,
+                          tri_wedge, tri_alive, ref, stamp, mark, mark2, st, sf, link_ids, link_w, max_error, acc,
+                          new_ids, new_w)  # fmt: skip
+        if d >= 0:
+            removed += before - st[_LIVE]
+            done += 1
+    return n, removed
+
+
+# ---------------------------------------------------------------- the driver
+
+
+def simplify_mesh(
+    mesh: Mesh,
+    target_triangles: int,
+    *,
+    max_error_abs: float | None = None,
+    seed: int = 0,
+    progress: Callable[[float], None] | None = None,
+    cancel: threading.Event | None = None,
+    uv_weight: float = 0.01,
+    normal_weight: float = 0.0,
+    border_weight: float = 10.0,
+    seam_weight: float = 1.0,
+    normalize_cost: bool = False,
+    strategy: str = "passes",
+    relax_seams: bool = True,
+) -> tuple[Mesh, dict]:
+    """Collapse edges of `mesh` cheapest first until `target_triangles` remain (or the error limit).
+
+    `max_error_abs` bounds the quadric's RMS distance estimate of each collapse, in model units.
+    Attribute weights compare squared attribute change with squared distance in units of the mesh's
+    extent: uv_weight=0.01 lets a uv drift of 0.01 cost as much as 0.1% of the extent in distance. Normals
+    are carried and interpolated but weigh 0 by default (hard edges are seams already; even 0.001 made
+    the bunny's Hausdorff distance 50% worse). When only the ends and crossings of seams (COMPLEX vertices)
+    block the target, `relax_seams` lets them move onto a neighbour whose wedges take theirs (each corner
+    keeps a uv of its own island; the seam's course changes); info["seams_relaxed_at"] says when.
+    `seed` is accepted for symmetry with the other methods; the order is deterministic without it.
+    Returns the new mesh and an info dict: reason, triangles, error (estimate, model units), timings.
+    """
+    del seed  # cost ties are broken by index, so every run is the same
+    if strategy not in ("passes", "heap"):
+        raise ValueError(f"strategy must be 'passes' or 'heap', not {strategy!r}")
+    started = time.perf_counter()
+    if progress:
+        progress(0.0)
+
+    # weld: wedges (distinct corners per material) and position vertices
+    setup = _weld(mesh)
+    tri_pos, tri_wedge, wedge_vertex, wedge_position, positions, tri_source = setup
+    triangles_in = len(tri_source)
+    lo = positions.min(axis=0) if len(positions) else np.zeros(3)
+    extent = float(np.max(np.ptp(positions, axis=0))) if len(positions) else 0.0
+    extent = extent if extent > 0.0 else 1.0
+    pos = (positions - lo) / extent  # unit extent: the regularisation and thresholds are scale-free
+
+    # attributes carried by wedges: uv and normal channels that vary; their cost weights
+    att, channels = _attributes(mesh, wedge_vertex)
+    weights = {"uv": uv_weight, "normal": normal_weight}
+    scale = np.array([math.sqrt(max(weights[name], 0.0)) for name in channels], dtype=np.float64)
+    use_attr = bool(np.any(scale > 0.0))
+    links_ids, links_w = _links(mesh, wedge_vertex)
+
+    # classify vertices on the welded topology
+    tri_alive = np.ones(triangles_in, dtype=np.bool_)
+    head, tail, nxt, vcount = build_corner_lists(tri_pos, len(pos))
+    kind, open_edge = classify_vertices(tri_pos, tri_wedge, head, nxt, vcount, len(pos))
+
+    # quadrics, and each triangle's input orientation for the flip guard
+    p3 = pos[tri_pos.reshape(-1, 3)]
+    ref = np.ascontiguousarray(np.cross(p3[:, 1] - p3[:, 0], p3[:, 2] - p3[:, 0]))
+    q = np.zeros((len(pos), QN))
+    fill_face_quadrics(pos, tri_pos, tri_alive, q)
+    fill_edge_quadrics(pos, tri_pos, tri_alive, open_edge, border_weight, seam_weight, q)
+    aq = np.zeros((len(att) if use_attr else 1, AQ0 + 4 * att.shape[1]))
+    if use_attr:
+        fill_attribute_quadrics(pos, tri_pos, tri_wedge, tri_alive, att, scale, aq)
+
+    # rank and collapse
+    n = len(pos)
+    stamp = np.zeros(n, dtype=np.int32)
+    mark = np.zeros(n, dtype=np.int64)
+    mark2 = np.zeros(n, dtype=np.int64)
+    st = np.zeros(13, dtype=np.int64)
+    st[_LIVE] = triangles_in
+    sf = np.zeros(1)
+    capacity = 3 * triangles_in + 1024
+    hkey = np.empty(capacity)
+    hid = np.empty(capacity, dtype=np.int32)
+    ea = np.empty(capacity, dtype=np.int32)
+    eb = np.empty(capacity, dtype=np.int32)
+    esa = np.empty(capacity, dtype=np.int32)
+    esb = np.empty(capacity, dtype=np.int32)
+    max_error = np.inf if max_error_abs is None else max_error_abs / extent
+    target = max(int(target_triangles), 0)
+    wanted = max(triangles_in - target, 1)
+    chunk = max(2000, wanted // 64)
+    setup_time = time.perf_counter() - started
+
+    def rank(heapify: bool) -> None:
+        rank_edges(pos, q, aq, att, scale, use_attr, normalize_cost, kind, vcount, head, tail, nxt, tri_pos,
+                   tri_wedge, tri_alive, stamp, mark, st, hkey, hid, ea, eb, esa, esb, heapify)  # fmt: skip
+        st[_SINCE] = 0
+
+    def report() -> None:
+        if cancel is not None and cancel.is_set():
+            raise Cancelled("simplification cancelled")
+        if progress:
+            progress(min(max((triangles_in - st[_LIVE]) / wanted, 0.0), 1.0) * 0.999)
+
+    rejected = dict.fromkeys(("flip", "link", "rule", "error"), 0)
+
+    def tally() -> None:  # the counters tell why the last round stopped; the totals go to info
+        for name, slot in (
+            ("flip", _REJ_FLIP),
+            ("link", _REJ_LINK),
+            ("rule", _REJ_RULE),
+            ("error", _REJ_ERROR),
+        ):
+            rejected[name] += int(st[slot])
+            st[slot] = 0
+
+    def relax() -> bool:
+        """Allow COMPLEX vertices to move, once, when nothing else can; False if that changes nothing."""
+        if not relax_seams or st[_RELAXED] or not np.any((kind == COMPLEX) & (head >= 0)):
+            return False
+        st[_RELAXED] = 1
+        info_relaxed.append(int(st[_LIVE]))
+        log.info("stuck at %d triangles on uv seams and material borders: relaxing them", st[_LIVE])
+        return True
+
+    info_relaxed: list[int] = []
+    full_rank = False
+    reason = "target reached"
+    passes = 0
+    if strategy == "heap":
+        rank(True)
+        rounds = 0
+        while True:
+            report()
+            status = run_collapses(pos, q, aq, att, scale, use_attr, normalize_cost, kind, vcount, head, tail, nxt,
+                                   tri_pos, tri_wedge, tri_alive, ref, stamp, mark, mark2, st, sf, hkey, hid, ea, eb,
+                                   esa, esb, links_ids, links_w, target, max_error, chunk)  # fmt: skip
+            if status == _TARGET:
+                break  # the target is met
+            if status == _FULL:
+                rank(True)  # the candidate pool ran out: rebuild it from the live edges
+            elif status == _EXHAUSTED:
+                rounds += 1
+                if (st[_SINCE] == 0 or rounds > 50) and relax():
+                    rounds = 0  # stuck on seams: let their ends and crossings move too
+                elif st[_SINCE] == 0 or rounds > 50:
+                    reason = _why_stuck(st, max_error_abs is not None)
+                    break  # a full round of every remaining edge collapsed nothing
+                tally()
+                rank(True)  # collapses that were blocked may be allowed now that their neighbours moved
+    else:
+        while st[_LIVE] > target:
+            report()
+            tally()
+            if passes == 0 or full_rank:
+                rank(False)
+                ranked = stamp.copy()
+                full_rank = False
+            else:
+                rerank_edges(pos, q, aq, att, scale, use_attr, normalize_cost, kind, vcount, head, tail, nxt, tri_pos,
+                             tri_wedge, tri_alive, stamp, ranked, mark, st, hkey, hid, ea, eb, esa, esb)  # fmt: skip
+            passes += 1
+            order = sort_candidates(hkey, int(st[_HSIZE]))
+            goal = int(st[_LIVE]) - target
+            st[_PASS_REMOVED] = 0
+            start = 0
+            while start < len(order):
+                start, removed = run_pass(pos, q, aq, att, scale, use_attr, normalize_cost, kind, vcount, head, tail,
+                                          nxt, tri_pos, tri_wedge, tri_alive, ref, stamp, mark, mark2, st, sf, hkey,
+                                          ea, eb, esa, esb, order, links_ids, links_w, target, max_error, goal,
+                                          start, chunk)  # fmt: skip
+                st[_PASS_REMOVED] += removed
+                if start < len(order):
+                    report()
+            if st[_PASS_REMOVED] == 0 and relax():
+                full_rank = True  # stuck on seams: let their ends and crossings move too, ranked afresh
+                continue
+            if st[_PASS_REMOVED] == 0:
+                st[_REJ_RULE] = 0
+                rank(False)  # counts every edge the vertex kinds rule out, for the reason
+                reason = _why_stuck(st, max_error_abs is not None)
+                break  # a pass over every remaining edge collapsed nothing
+    if cancel is not None and cancel.is_set():
+        raise Cancelled("simplification cancelled")
+    tally()
+
+    out = _compact(mesh, pos * extent + lo, tri_wedge, tri_alive, tri_source, wedge_position, wedge_vertex, att,
+                   channels, links_ids, links_w)  # fmt: skip
+    elapsed = time.perf_counter() - started
+    if reason != "target reached":
+        log.warning(
+            "simplification stopped at %d triangles (target %d): %s", out.triangle_count, target, reason
+        )
+    info = {
+        "reason": reason,
+        "triangles": out.triangle_count,
+        "triangles_in": mesh.triangle_count,
+        "error": float(sf[0]) * extent,
+        "collapses": int(st[_DONE]),
+        "passes": passes,
+        "seams_relaxed_at": info_relaxed[0] if info_relaxed else None,
+        "rejected": rejected,
+        "seconds": elapsed,
+        "setup_seconds": setup_time,
+        "locked_vertices": int(np.count_nonzero((kind == LOCKED) & (head >= 0))),
+        "complex_vertices": int(np.count_nonzero((kind == COMPLEX) & (head >= 0))),
+    }
+    if progress:
+        progress(1.0)
+    return out, info
+
+
+def _why_stuck(st: np.ndarray, error_limited: bool) -> str:
+    if error_limited and st[_REJ_ERROR] > 0:
+        return "max error reached"
+    blocked = {
+        "it would flip a triangle": st[_REJ_FLIP],
+        "the link condition forbids it (the mesh would pinch or close up)": st[_REJ_LINK],
+        "the edges left join vertices that may not move (uv seam or material ends and crossings, border"
+        " corners, non-manifold spots)": st[_REJ_RULE],
+    }
+    worst = max(blocked, key=lambda k: blocked[k])
+    if blocked[worst] == 0:
+        return "no collapse possible: no edges left"
+    return f"no collapse possible: every remaining edge is blocked, mostly because {worst}"
+
+
+def _weld(mesh: Mesh):
+    """Wedges (one per distinct vertex and material), position vertices, and the triangles kept."""
+    tris = mesh.triangles
+    nv = mesh.vertex_count
+    columns = [mesh.positions, mesh.normals, mesh.uvs]
+    if mesh.bone_ids is not None:
+        columns += [mesh.bone_ids.astype(np.float64), mesh.bone_weights]
+    vertex_group, _ = weld_rows(np.hstack(columns) if nv else np.zeros((0, 8)))
+    corner_group = vertex_group[tris].reshape(-1)
+    mats = mesh.material_ids
+    if len(mats) and mats.min() != mats.max():
+        key = np.stack([corner_group.astype(np.float64), np.repeat(mats, 3).astype(np.float64)], axis=1)
+        corner_wedge, wedge_count = weld_rows(key)
+        wedge_vertex = np.empty(wedge_count, dtype=np.int64)
+        wedge_vertex[corner_wedge] = tris.reshape(-1)
+    else:  # one material: a wedge is a vertex group (groups no triangle uses just stay idle)
+        corner_wedge = corner_group
+        wedge_vertex = _first_rows(vertex_group)
+    wedge_position, _ = weld_rows(mesh.positions[wedge_vertex])
+    positions = mesh.positions[wedge_vertex][_first_rows(wedge_position)]
+    tri_pos = wedge_position[corner_wedge].reshape(-1, 3)
+    keep = (
+        (tri_pos[:, 0] != tri_pos[:, 1]) & (tri_pos[:, 1] != tri_pos[:, 2]) & (tri_pos[:, 0] != tri_pos[:, 2])
+    )
+    tri_source = np.flatnonzero(keep)
+    tri_pos = np.ascontiguousarray(tri_pos[keep].reshape(-1), dtype=np.int32)
+    tri_wedge = np.ascontiguousarray(corner_wedge.reshape(-1, 3)[keep].reshape(-1), dtype=np.int32)
+    return tri_pos, tri_wedge, wedge_vertex, wedge_position, positions, tri_source
+
+
+def _first_rows(group: np.ndarray) -> np.ndarray:
+    """For groups 0..G-1, the first row of each."""
+    g = int(group.max()) + 1 if len(group) else 0
+    first = np.full(g, len(group), dtype=np.int64)
+    np.minimum.at(first, group, np.arange(len(group)))
+    return first
+
+
+def _attributes(mesh: Mesh, wedge_vertex: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """Per-wedge attribute channels worth carrying: uv (2) and normal (3), each only when it varies."""
+    blocks = []
+    channels: list[str] = []
+    uv = mesh.uvs[wedge_vertex]
+    if len(uv) and np.ptp(uv, axis=0).max() > 0.0:
+        blocks.append(uv)
+        channels += ["uv", "uv"]
+    normals = mesh.normals[wedge_vertex]
+    if len(normals) and np.ptp(normals, axis=0).max() > 0.0:
+        blocks.append(normals)
+        channels += ["normal"] * 3
+    if not blocks:
+        return np.zeros((len(wedge_vertex), 0)), channels
+    return np.ascontiguousarray(np.hstack(blocks)), channels
+
+
+def _links(mesh: Mesh, wedge_vertex: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    if mesh.bone_ids is None:
+        return np.zeros((len(wedge_vertex), 0), dtype=np.int32), np.zeros((len(wedge_vertex), 0))
+    return (
+        np.ascontiguousarray(mesh.bone_ids[wedge_vertex], dtype=np.int32),
+        np.ascontiguousarray(mesh.bone_weights[wedge_vertex], dtype=np.float64),
+    )
+
+
+def _compact(mesh, positions, tri_wedge, tri_alive, tri_source, wedge_position, wedge_vertex, att, channels,
+             links_ids, links_w) -> Mesh:  # fmt: skip
+    """The live triangles over the wedges they use, renumbered in order of first use."""
+    tw = tri_wedge.reshape(-1, 3)[tri_alive]
+    source = tri_source[tri_alive]
+    p = positions[wedge_position[tw]]
+    area2 = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    nonzero = np.any(area2 != 0.0, axis=1)  # zero-area triangles carry nothing
+    tw = tw[nonzero]
+    source = source[nonzero]
+    used, inverse = np.unique(tw.reshape(-1), return_inverse=True)
+    triangles = inverse.reshape(-1, 3).astype(np.int32)
+    out_pos = positions[wedge_position[used]]
+    vertex = wedge_vertex[used]
+    uvs = mesh.uvs[vertex].copy()
+    normals = mesh.normals[vertex].copy()
+    column = 0
+    if "uv" in channels:
+        uvs = att[used, column : column + 2].copy()
+        column += 2
+    if "normal" in channels:
+        n = att[used, column : column + 3]
+        length = np.linalg.norm(n, axis=1, keepdims=True)
+        normals = np.where(length > 0.0, n / np.where(length > 0.0, length, 1.0), normals)
+    bone_ids = bone_weights = None
+    if mesh.bone_ids is not None:
+        bone_ids = links_ids[used].copy()
+        bone_weights = links_w[used].copy()
+    return Mesh(out_pos, normals, uvs, triangles, mesh.material_ids[source], bone_ids, bone_weights)
