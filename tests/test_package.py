@@ -6,15 +6,34 @@ import importlib
 import subprocess
 import sys
 
+import numpy as np
+
 
 def test_simplify_stays_callable_after_submodule_imports():
     # A regression: importing a module of the simplify package rebound the top-level name to the package.
     code = (
         "import meshreducer.simplify.quadric, meshreducer.simplify.weights, meshreducer.simplify.api\n"
+        "import meshreducer.simplify.shortest_edge as se\n"
         "import meshreducer\n"
         "assert callable(meshreducer.simplify), meshreducer.simplify\n"
+        "assert callable(se.simplify_mesh)\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
+
+
+def test_simplify_called_from_the_top_level():
+    import meshreducer
+    from meshreducer.model import Mesh, Model
+
+    grid = np.stack(np.meshgrid(np.arange(5.0), np.arange(5.0), indexing="ij"), -1).reshape(-1, 2)
+    positions = np.c_[grid, np.zeros(len(grid))]
+    quads = [
+        (i * 5 + j, (i + 1) * 5 + j, (i + 1) * 5 + j + 1, i * 5 + j + 1) for i in range(4) for j in range(4)
+    ]
+    triangles = [t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))]
+    mesh = Mesh(positions, np.tile([0.0, 0, 1], (25, 1)), grid / 4, triangles, np.zeros(32))
+    out = meshreducer.simplify(Model(mesh), triangles=8)
+    assert abs(out.mesh.triangle_count - 8) <= 2
 
 
 def test_public_names_exist():

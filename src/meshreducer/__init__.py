@@ -8,13 +8,10 @@
 
 from __future__ import annotations
 
+from . import simplify  # callable: meshreducer.simplify(model, ratio=...) runs simplify.api.simplify
 from .errors import MeshFormatError, SimplifyError, SkeletonMismatchError
 from .io import load, load_animation, save
 from .model import Animation, Material, Mesh, Model, Skeleton
-
-# Bound after the subpackage is imported: importing `meshreducer.simplify` sets the package attribute to
-# the subpackage once, on first import; this name must then be the function.
-from .simplify.api import simplify
 
 __version__ = "0.1.0"
 
@@ -33,4 +30,3 @@ __all__ = [
     "save",
     "simplify",
 ]
-
