@@ -6,7 +6,7 @@ Cases: ../shared/corpus/bunny/bunny.obj to 10% and the 898,752-triangle mesh of
 ../shared/tools/make_bigmesh.py to 2% (BIG_OBJ, else /work/notes/bunny900k.obj, else generated once into
 a cache folder). Tools, each called the way its users call it (../shared/PEERS.md), on the same arrays:
 
-    quadric        meshreducer.simplify(model, ratio=R, method="quadric")  (via simplify.api.simplify)
+    quadric        meshreducer.simplify(model, ratio=R, method="quadric")
     shortest-edge  meshreducer.simplify(model, ratio=R, method="shortest-edge")
     meshoptimizer  meshoptimizer.simplify(..., target_index_count=3*T, target_error=1.0) on the mesh welded
                    by position (both inputs are welded already, so the weld is not timed)
@@ -91,8 +91,7 @@ def make_runners(model, target: int, ratio: float) -> dict[str, Callable[[], tup
     import meshoptimizer
     import pymeshlab
 
-    # meshreducer.simplify is shadowed by the subpackage once meshreducer.simplify.* is imported
-    from meshreducer.simplify.api import simplify
+    from meshreducer import simplify
 
     mesh = model.mesh
     points, faces = welded(mesh.positions, mesh.triangles)

@@ -32,8 +32,6 @@ def wait_for_workers(timeout_ms: int = 30_000) -> bool:
 
 
 def default_simplifier() -> Simplifier:
-    # the function itself: importing a module of the meshreducer.simplify package replaces the package
-    # attribute ``meshreducer.simplify`` (the convenience function) with the subpackage
     from ..simplify.api import simplify
 
     return simplify
