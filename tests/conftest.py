@@ -19,11 +19,12 @@ def corpus() -> Path:
     return CORPUS
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def gl_context():
     """A headless OpenGL 3.3 context (EGL, Mesa llvmpipe without a GPU). Without one the test skips,
     except on CI (CI=true), which installs Mesa: there a missing context is a failure."""
     from meshreducer.render import GLUnavailableError, create_offscreen_context
+    from meshreducer.render.headless import release_offscreen_context
 
     try:
         ctx = create_offscreen_context()
@@ -32,4 +33,4 @@ def gl_context():
             pytest.fail(f"CI has no OpenGL context: {e}")
         pytest.skip(str(e))
     yield ctx
-    ctx.release()
+    release_offscreen_context(ctx)

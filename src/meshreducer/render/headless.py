@@ -5,6 +5,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import logging
 from collections.abc import Sequence
 
@@ -35,6 +37,15 @@ def create_offscreen_context():
             f"cannot create an OpenGL 3.3 context through EGL ({e}); "
             "install Mesa (Debian: libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri)"
         ) from e
+
+
+def release_offscreen_context(ctx) -> None:
+    """Release a context of `create_offscreen_context` and leave the thread with no EGL context
+    current, so that it can make another API's context current afterwards (Qt's GLX on xcb fails
+    while an EGL context is current on the same thread)."""
+    ctx.release()
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL("libEGL.so.1").eglReleaseThread()
 
 
 def pose_matrices(
@@ -143,6 +154,6 @@ def render_image(
                     attachment.release()
             fbo.release()
         if own_ctx:
-            ctx.release()
+            release_offscreen_context(ctx)
     # GL's rows start at the bottom; images' at the top.
     return Image.frombytes("RGB", (width, height), data).transpose(Image.Transpose.FLIP_TOP_BOTTOM)
