@@ -283,6 +283,17 @@ def test_goblin_open_animate_reduce_save_reload(window, qtbot, corpus, tmp_path,
     assert state.result is kept_result
 
 
+@pytest.mark.gl
+def test_view_gets_its_context_after_headless_rendering(window, qtbot):
+    # A regression: an EGL context left current by render_image made Qt's GLX context fail to bind.
+    from meshreducer.render import render_image
+
+    image = render_image(tiny_animated_model(), size=(32, 24))
+    assert image.size == (32, 24)
+    w = window()
+    require_gl(w, qtbot)
+
+
 @pytest.mark.corpus
 @pytest.mark.gl
 def test_view_draws_the_model_and_the_result_side_by_side(window, qtbot, corpus):
