@@ -6,7 +6,7 @@ SMD: our `smd.read(Goblin_Reference.smd)` + `smd.read_animation(Goblin_Anim.smd)
 `srctools.smd.Mesh.parse_smd(open(path, 'rb'))` on the same two files (goal: at least 10x faster).
 OBJ: our `obj.read` against `trimesh.load(path, force='mesh', process=False)` on the 898,752-triangle
 mesh of ../shared/tools/make_bigmesh.py (goal: at least as fast). The mesh is taken from BIG_OBJ,
-else /work/notes/bunny900k.obj, else generated once into a cache folder.
+else $MESHREDUCER_BIGMESH, else generated once into a cache folder.
 Times are the best of N runs, ours and the peer's alternating so that both see the same machine load,
 after one warm-up run of every reader (numba compiles or loads its cache).
 """
@@ -14,17 +14,11 @@ after one warm-up run of every reader (numba compiles or loads its cache).
 from __future__ import annotations
 
 import argparse
-import os
-import subprocess
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared"
-DEFAULT_OBJ = Path("/work/notes/bunny900k.obj")
-CACHE = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "meshreducer-bench"
+from _common import SHARED, big_obj
 
 
 def side_by_side(ours: Callable[[], object], peer: Callable[[], object], runs: int) -> tuple[float, float]:
@@ -38,23 +32,6 @@ def side_by_side(ours: Callable[[], object], peer: Callable[[], object], runs: i
             fn()
             best[k] = min(best[k], time.perf_counter() - t)
     return best[0], best[1]
-
-
-def big_obj(arg: str | None) -> Path:
-    if arg:
-        return Path(arg)
-    if DEFAULT_OBJ.is_file():
-        return DEFAULT_OBJ
-    target = CACHE / "bunny900k.obj"
-    if not target.is_file():
-        CACHE.mkdir(parents=True, exist_ok=True)
-        tool = SHARED / "tools" / "make_bigmesh.py"
-        bunny = SHARED / "corpus" / "bunny" / "bunny.obj"
-        print(f"generating {target} with {tool} ...", file=sys.stderr)
-        subprocess.run(
-            [sys.executable, str(tool), str(bunny), str(target)], check=True, stdout=subprocess.DEVNULL
-        )
-    return target
 
 
 def main() -> None:

@@ -4,7 +4,7 @@
 
 Models: the goblin (Goblin_Reference.smd + Goblin_Anim.smd, GPU-skinned, 35 bones, playing the
 animation) and the 898,752-triangle mesh of ../shared/tools/make_bigmesh.py (static; taken from BIG_OBJ,
-else /work/notes/bunny900k.obj, else generated once into a cache folder).
+else $MESHREDUCER_BIGMESH, else generated once into a cache folder).
 Per frame and mode it prints:
 - frame: wall time of one frame, draw issued and finished (`ctx.finish()`): what the viewer waits for;
 - draw call: wall time of `Renderer.draw` returning (moderngl + driver command submission);
@@ -20,34 +20,12 @@ Times are the best of N frames after 3 warm-up frames (the machine is shared: me
 from __future__ import annotations
 
 import argparse
-import os
-import subprocess
-import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared"
-DEFAULT_OBJ = Path("/work/notes/bunny900k.obj")
-CACHE = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "meshreducer-bench"
+from _common import SHARED, big_obj
+
 WARMUP = 3
-
-
-def big_obj(arg: str | None) -> Path:
-    if arg:
-        return Path(arg)
-    if DEFAULT_OBJ.is_file():
-        return DEFAULT_OBJ
-    target = CACHE / "bunny900k.obj"
-    if not target.is_file():
-        CACHE.mkdir(parents=True, exist_ok=True)
-        tool = SHARED / "tools" / "make_bigmesh.py"
-        bunny = SHARED / "corpus" / "bunny" / "bunny.obj"
-        print(f"generating {target} with {tool} ...", file=sys.stderr)
-        subprocess.run(
-            [sys.executable, str(tool), str(bunny), str(target)], check=True, stdout=subprocess.DEVNULL
-        )
-    return target
 
 
 class UploadCounter:

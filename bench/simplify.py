@@ -3,7 +3,7 @@
     python bench/simplify.py [BIG_OBJ] [--only NAMES] [--skip-big] [--repeat N] [--samples N]
 
 Cases: ../shared/corpus/bunny/bunny.obj to 10% and the 898,752-triangle mesh of
-../shared/tools/make_bigmesh.py to 2% (BIG_OBJ, else /work/notes/bunny900k.obj, else generated once into
+../shared/tools/make_bigmesh.py to 2% (an argument, else $MESHREDUCER_BIGMESH, else generated once into
 a cache folder). Tools, each called the way its users call it (../shared/PEERS.md), on the same arrays:
 
     quadric        meshreducer.simplify(model, ratio=R, method="quadric")
@@ -27,37 +27,15 @@ Ratios: error / MeshLab QECD's error (ML-vertex Hausdorff and RMS), time / mesho
 from __future__ import annotations
 
 import argparse
-import os
-import subprocess
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from _common import BUNNY, big_obj
 
-ROOT = Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared"
-BUNNY = SHARED / "corpus" / "bunny" / "bunny.obj"
-DEFAULT_OBJ = Path("/work/notes/bunny900k.obj")
-CACHE = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "meshreducer-bench"
 TOOLS = ("quadric", "shortest-edge", "meshoptimizer", "fqmr", "meshlab")
-
-
-def big_obj(arg: str | None) -> Path:
-    if arg:
-        return Path(arg)
-    if DEFAULT_OBJ.is_file():
-        return DEFAULT_OBJ
-    target = CACHE / "bunny900k.obj"
-    if not target.is_file():
-        CACHE.mkdir(parents=True, exist_ok=True)
-        tool = SHARED / "tools" / "make_bigmesh.py"
-        print(f"generating {target} with {tool} ...", file=sys.stderr)
-        subprocess.run(
-            [sys.executable, str(tool), str(BUNNY), str(target)], check=True, stdout=subprocess.DEVNULL
-        )
-    return target
 
 
 def load(path: Path):
