@@ -329,8 +329,10 @@ def reduce(
         f"{Path(src).name}: {before:,} -> {after:,} triangles ({_percent(after / before if before else 0)}), "
         f"{model.mesh.vertex_count:,} -> {reduced.mesh.vertex_count:,} vertices{error}, {elapsed:.2f} s -> {dst}"
     )
-    if facts.get("reason") and not str(facts["reason"]).startswith("target reached"):
-        click.echo(f"stopped: {facts['reason']}", err=True)
+    reason = str(facts.get("reason", ""))
+    expected = reason.startswith("target reached") or (not facts.get("target") and "max error" in reason)
+    if reason and not expected:
+        click.echo(f"stopped early: {reason}", err=True)
 
 
 @main.command()
