@@ -293,3 +293,73 @@ def test_material_borders_split_and_keep_uvs():
     out, _ = simplify_mesh(mesh, 300, seed=1)
     assert_no_degenerate(out)
     assert set(np.unique(out.material_ids)) == {0, 1}
+
+
+def separate_triangles(scale: np.ndarray, rng: np.random.Generator | None = None) -> Mesh:
+    """One triangle per scale (shortest edge about scale long, the others ~1.03x), sharing no points."""
+    n = len(scale)
+    shape = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.9, 0.0]])
+    corners = shape[None] * scale[:, None, None]
+    if rng is not None:
+        corners += rng.normal(scale=0.1, size=(n, 3, 3)) * scale[:, None, None]
+    corners += np.arange(n)[:, None, None] * np.array([3.0, 0.0, 0.0])
+    pos = corners.reshape(-1, 3)
+    normals = np.tile([0.0, 0.0, 1.0], (len(pos), 1))
+    return Mesh(pos, normals, np.zeros((len(pos), 2)), np.arange(3 * n).reshape(-1, 3), np.zeros(n))
+
+
+@pytest.mark.parametrize("k", [2, 20])
+def test_sampling_follows_the_original_across_many_octaves_of_length(k):
+    """Edge lengths spread over 20 octaves (40 of squared length: about 40,000 buckets), so that the rank
+    search crosses many runs of its three-level counts (k = 2: picks from the whole range)."""
+    rng = np.random.default_rng(11)
+    n = 3000
+    mesh = separate_triangles(2.0 ** rng.uniform(-20, 0, n), rng)
+    ours = np.array([simplify_mesh(mesh, n - 1, seed=seed, samples=k)[1]["error"] for seed in range(300)])
+    p = mesh.positions[mesh.triangles]
+    shortest = np.min([np.linalg.norm(p[:, i] - p[:, (i + 1) % 3], axis=1) for i in range(3)], axis=0)
+    literal = shortest[rng.integers(0, n, size=(20_000, k))].min(axis=1)
+    for q in (0.1, 0.25, 0.5, 0.75, 0.9):
+        x = np.quantile(literal, q)
+        assert abs(np.mean(ours <= x) - q) < 0.08, q  # the CDFs agree (300 draws: sigma <= 0.03)
+
+
+def test_many_collapses_on_separate_triangles_remove_the_shortest_first():
+    """Separate triangles: each collapse deletes the one it picks. With K = 1000 samples of 3000 triangles
+    the picks are among the shortest few, so the survivors are mostly the longest ones."""
+    rng = np.random.default_rng(12)
+    n = 3000
+    scale = 2.0 ** rng.uniform(-12, 0, n)
+    mesh = separate_triangles(scale)
+    out, info = simplify_mesh(mesh, 1000, seed=3)
+    assert info["collapses"] == 2000 and out.triangle_count == 1000
+    kept = np.sort(
+        np.linalg.norm(out.positions[out.triangles[:, 1]] - out.positions[out.triangles[:, 0]], axis=1)
+    )
+    longest = np.sort(scale)[-1000:]
+    assert np.quantile(kept, 0.1) >= 0.8 * np.quantile(longest, 0.1)
+    assert np.allclose(np.sort(kept)[-500:], longest[-500:])  # the longer half is untouched
+
+
+def test_each_rank_is_picked_as_often_as_by_the_original():
+    """50 separate triangles whose squared lengths are 0.8 octave (about 800 buckets) apart, so each sits
+    in its own run of the counts: the rank of the first pick must follow the minimum of K uniform draws,
+    P(rank r) = ((n - r) / n) ** K - ((n - r - 1) / n) ** K, exactly, rank by rank."""
+    n, k, runs = 50, 5, 1000
+    scale = 2.0 ** (-0.4 * np.random.default_rng(13).permutation(n))
+    mesh = separate_triangles(scale)
+    p = mesh.positions[mesh.triangles]
+    shortest = np.sort(
+        np.min([np.linalg.norm(p[:, i] - p[:, (i + 1) % 3], axis=1) for i in range(3)], axis=0)
+    )
+    picked = [simplify_mesh(mesh, n - 1, seed=seed, samples=k)[1]["error"] for seed in range(runs)]
+    ranks = np.abs(np.log(np.array(picked)[:, None] / shortest[None, :])).argmin(axis=1)
+    observed = np.bincount(ranks, minlength=n)
+    r = np.arange(n)
+    expected = runs * (((n - r) / n) ** k - ((n - r - 1) / n) ** k)
+    for i in range(10):
+        assert abs(observed[i] - expected[i]) <= 4 * np.sqrt(expected[i]) + 2, (
+            i,
+            observed[:10],
+            expected[:10],
+        )

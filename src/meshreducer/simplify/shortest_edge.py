@@ -18,14 +18,21 @@ Normals become the renormalised sum of the vertex's normal and the most similar 
 Sampling. Drawing K triangles per collapse costs K random reads, about 2 s for the 900k-triangle mesh,
 so the kernel draws from the same distribution without touching K triangles: the minimum of K uniform
 draws among n triangles is the triangle of rank ``floor(n * (1 - V ** (1 / K)))`` in the order of
-shortest edge (V uniform in (0, 1]), and that rank is found by two short scans of triangle counts per
-length bucket (1024 buckets per octave of squared length, so lengths within a bucket differ by < 0.05%);
-within a bucket, one of its newest 16 members is taken at random (triangles enter the buckets in a
-seeded random order), which is the original's random choice among equal lengths.
+shortest edge (V uniform in (0, 1]), and that rank is found by three short scans of triangle counts
+per length bucket, per 16 and per 256 buckets (1024 buckets per octave of squared length, so lengths
+within a bucket differ by < 0.05%); within a bucket, one of its newest 16 members is taken at random
+(each bucket's members enter it in a seeded random order), which is the original's random choice among
+equal lengths.
 
 Adjacency: per point, the list of its triangles and of its vertices, in flat arrays (start, count into
 a reference array); a collapse writes the merged point's new lists at the end of the reference array,
 which is compacted when full. Every step touches only the triangles around the edge.
+
+Speed. A collapse at a random place in a big mesh is a chain of dependent cache misses (the sampled
+triangle, its points, their triangle lists, those triangles, their points), about 0.1 us each, so the
+layout puts what one link of the chain reads into one 64-byte row, the loops that read cold rows have no
+branches (so that their reads overlap), and the loop body calls no numba function that takes arrays
+(such a call costs about 0.1 us here). About 1.5 us per collapse on the 900k-triangle mesh.
 """
 
 from __future__ import annotations
@@ -35,7 +42,12 @@ import math
 import threading
 from collections.abc import Callable
 
+import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from .._jit import jit
 from ..errors import Cancelled, SimplifyError
@@ -46,19 +58,36 @@ log = logging.getLogger(__name__)
 
 SUB_BUCKETS = 1024  # per octave of squared edge length
 N_BUCKETS = 1 << 16  # 64 octaves of squared length above the input's shortest edge
+# The counts array: triangles per bucket, then per run of 16 buckets (at _COUNT_MID), per run of 256
+# (at _COUNT_TOP), so that a rank is found by three scans of at most 16 steps each (in `_collapse_run`);
+# counts[_COUNT_LOW] is a lower bound of the first non-empty run of 256
+_COUNT_MID = N_BUCKETS
+_COUNT_TOP = _COUNT_MID + N_BUCKETS // 16
+_COUNT_LOW = _COUNT_TOP + N_BUCKETS // 256
+_COUNT_SIZE = _COUNT_LOW + 1
 
 BLOCK = 16  # slots per block of a bucket's stack
 SLACK = 1.0  # room for growth allocated up front, as a multiple of the usual need (0: grow on demand)
 
 # Records: the fields one step reads together sit in one row (one cache line), because a collapse is
 # a handful of random accesses into a mesh far larger than the cache, and each row is one memory read.
-T_V, T_P, T_MAT, T_WIDTH = 0, 3, 6, 8  # trec (M, 8) int32: 3 vertices, 3 points, material (32 bytes)
-# tb (M,) int32: each triangle's bucket, -1 once dead; apart from trec because the bucket stacks' stale
-# entries are checked against it, and a compact array keeps those scattered reads in the cache
-V_POINT, V_ALIVE, V_MARK, V_LOCAL, V_CANON, V_WIDTH = 0, 1, 2, 3, 4, 8  # vint (V, 8) int32
-F_U, F_V, F_N, F_WIDTH = 0, 1, 2, 8  # vflt (V, 8) float64: uv, normal
-P_TSTART, P_TCOUNT, P_VSTART, P_VCOUNT = 0, 1, 2, 3  # pinfo (P, 4) int64: triangle and vertex lists
-# (TCOUNT = -1: merged into another point)
+# The rows are allocated on 64-byte boundaries (`_aligned_zeros`), so that a row never straddles two lines.
+# A collapse is a chain of dependent random reads (sampled triangle -> its points -> their triangle lists
+# -> those triangles -> their points); each link of the chain costs a memory latency, so data read at
+# the same link share a row: a triangle's bucket sits in its row (the kernels see it as the strided view
+# `tb`), a point's list heads beside its position (the strided views `ppos` and `pinfo`), a vertex's
+# integer fields beside its uv and normal (`vint`, `vflt`).
+T_V, T_P, T_MAT, T_B, T_WIDTH = 0, 3, 6, 7, 8  # trec (M, 8) int32: 3 vertices, 3 points, material, bucket
+# (bucket -1: the triangle is dead)
+# vrec (V, 8) float64 = 64 bytes per vertex: uv and normal in columns 0..4 (`vflt`), and as int32 in
+# bytes 40..59 the vertex's point, alive flag and a collapse's scratch fields (`vint`)
+F_U, F_V, F_N = 0, 1, 2
+V_POINT, V_ALIVE, V_MARK, V_LOCAL, V_CANON = 0, 1, 2, 3, 4
+_VINT_COLUMN = 10  # vint's first int32 column in vrec's int32 view
+# prec (P, 8) float64 = 64 bytes per point: position in columns 0..2 (`ppos`), and as int32 in bytes
+# 24..39 the point's triangle and vertex lists (`pinfo`, columns below; TCOUNT = -1: merged away)
+P_TSTART, P_TCOUNT, P_VSTART, P_VCOUNT = 0, 1, 2, 3
+_PINFO_COLUMN = 6  # pinfo's first int32 column in prec's int32 view
 
 # kernel return codes
 _TARGET = 0
@@ -85,6 +114,8 @@ _EMPTY = 7
 ) = range(10)
 _N_COUNTERS = 10
 
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)  # splitmix64's increment
+
 
 # ---------------------------------------------------------------------------------------------- welding
 @jit
@@ -95,7 +126,7 @@ def weld_positions(bits):
     while size < 2 * n + 2:
         size <<= 1
     mask = size - 1
-    table = np.full(size, -1, dtype=np.int64)
+    table = np.full(size, -1, dtype=np.int32)  # int32: half the scattered memory of int64
     point_of = np.empty(n, dtype=np.int32)
     first = np.empty(n, dtype=np.int64)  # first row of each point
     n_points = 0
@@ -122,14 +153,52 @@ def weld_positions(bits):
 
 
 # ------------------------------------------------------------------------------------------ primitives
+@intrinsic
+def _prefetch(typingctx, array, row):
+    """Ask the CPU to start fetching the first element of array[row] into the cache; no other effect.
+    Unlike a read, a prefetch does not wait for the memory, so reads issued after it are not held up."""
+
+    def codegen(context, builder, signature, args):
+        array_type = signature.args[0]
+        ary = context.make_array(array_type)(context, builder, args[0])
+        index = [args[1]] + [context.get_constant(types.intp, 0)] * (array_type.ndim - 1)
+        ptr = cgutils.get_item_pointer(context, builder, array_type, ary, index, wraparound=False)
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]), "llvm.prefetch.p0"
+        )
+        builder.call(fn, [builder.bitcast(ptr, i8p), i32(0), i32(3), i32(1)])  # read, keep, data
+        return context.get_dummy_value()
+
+    return types.void(array, types.intp), codegen
+
+
+if numba.config.DISABLE_JIT:  # the kernels run as plain Python (see meshreducer._jit): nothing to prefetch
+
+    def _prefetch(array, row):
+        pass
+
+
 @jit
 def _next_random(rng):
     """splitmix64 step on rng[0]; returns 64 random bits."""
-    rng[0] += np.uint64(0x9E3779B97F4A7C15)
-    z = rng[0]
+    rng[0] += _GOLDEN
+    return _mix(rng[0])
+
+
+@jit
+def _mix(z):
+    """splitmix64's output function (scalars only, so that the collapse loop can call it for free)."""
     z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
     z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
     return z ^ (z >> np.uint64(31))
+
+
+@jit
+def _below(rng, n):
+    """A random integer in [0, n), n < 2**32 (a multiply instead of a division; bias < n / 2**32)."""
+    return np.int64(((_next_random(rng) >> np.uint64(32)) * np.uint64(n)) >> np.uint64(32))
 
 
 @jit
@@ -147,118 +216,122 @@ def _bucket(len2, e0):
 
 
 @jit
-def _count_add(counts, b, delta):
-    """Triangles per bucket, and per run of 256 buckets (so a rank is found by two short scans)."""
-    counts[b] += delta
-    counts[N_BUCKETS + (b >> 8)] += delta
-
-
-@jit
-def _count_find(counts, j):
-    """The bucket holding the j-th (0-based) triangle in bucket order."""
-    rem = j
-    c = 0
-    while rem >= counts[N_BUCKETS + c]:
-        rem -= counts[N_BUCKETS + c]
-        c += 1
-    b = c << 8
-    while rem >= counts[b]:
-        rem -= counts[b]
-        b += 1
-    return b
-
-
-@jit
-def _push(b, t, bhead, bfill, bslots, bnext, counters):
-    """Put triangle t on bucket b's stack (blocks of BLOCK slots; a fresh or recycled block when full)."""
-    h = bhead[b]
-    if h < 0 or bfill[b] == BLOCK:
-        k = counters[_FREE_BLOCK]
-        if k >= 0:
-            counters[_FREE_BLOCK] = bnext[k]
-        else:
-            k = counters[_BLOCK_END]
-            counters[_BLOCK_END] += 1
-        bnext[k] = h
-        bhead[b] = k
-        bfill[b] = 0
-        h = k
-    bslots[h, bfill[b]] = t
-    bfill[b] += 1
-
-
-@jit
-def _pick(b, tb, bhead, bfill, bslots, bnext, counters, rng):
-    """A random current member among the newest BLOCK entries of bucket b; stale entries (triangles that
-    died or moved to another bucket) are dropped on the way. Bucket b must have a member."""
-    while True:
-        h = bhead[b]
-        f = bfill[b]
-        s = np.int64(_next_random(rng) % np.uint64(f))
-        t = bslots[h, s]
-        if tb[t] == b:
-            return t
-        bslots[h, s] = bslots[h, f - 1]
-        f -= 1
-        if f == 0:
-            bhead[b] = bnext[h]
-            bnext[h] = counters[_FREE_BLOCK]
-            counters[_FREE_BLOCK] = h
-            f = BLOCK
-        bfill[b] = f
-
-
-@jit
-def _shortest_len2(trec, t, ppos):
-    best = np.inf
-    for c in range(3):
-        p = trec[t, T_P + c]
-        q = trec[t, T_P + (c + 1) % 3]
-        d = 0.0
+def _build(mesh_arrays, point_of, first, ppos, vflt, trec, tb, vint, pinfo, tref, vref, counts, counters):
+    """Records and adjacency lists, degenerate input triangles removed, each triangle's bucket set and
+    counted (mesh_arrays: the mesh's positions, uvs, normals, triangles, material ids). The passes over
+    the triangles read the mesh's positions (compact, in mesh order: mostly cached), write the big
+    records in order and do their scattered counting in small arrays. Returns e0, the binary exponent
+    below the shortest input edge (bucket 0)."""
+    positions, uvs, normals, tri, tri_mat = mesh_arrays
+    m = tri.shape[0]
+    n_points = first.shape[0]
+    n_vertices = point_of.shape[0]
+    for p in range(n_points):
         for k in range(3):
-            x = ppos[p, k] - ppos[q, k]
-            d += x * x
-        if d < best:
-            best = d
-    return best
+            ppos[p, k] = positions[first[p], k]
+    for v in range(n_vertices):
+        vint[v, V_POINT] = point_of[v]
+        vint[v, V_ALIVE] = 1
+        vflt[v, F_U] = uvs[v, 0]
+        vflt[v, F_V] = uvs[v, 1]
+        for k in range(3):
+            vflt[v, F_N + k] = normals[v, k]
+    len2 = np.empty(m)
+    tcount = np.zeros(n_points + 1, np.int32)
+    n_alive = 0
+    min_len2 = np.inf
+    for t in range(m):
+        p0 = point_of[tri[t, 0]]
+        p1 = point_of[tri[t, 1]]
+        p2 = point_of[tri[t, 2]]
+        for c in range(3):
+            trec[t, T_V + c] = tri[t, c]
+        trec[t, T_P] = p0
+        trec[t, T_P + 1] = p1
+        trec[t, T_P + 2] = p2
+        trec[t, T_MAT] = tri_mat[t]
+        d = _len2_or_degenerate(positions, tri[t, 0], tri[t, 1], tri[t, 2], p0, p1, p2)
+        len2[t] = d
+        if d < 0.0:
+            tb[t] = -1
+        else:
+            tb[t] = 0
+            n_alive += 1
+            min_len2 = min(min_len2, d)
+            tcount[p0] += 1
+            tcount[p1] += 1
+            tcount[p2] += 1
+    e0 = 0
+    if n_alive:
+        e0 = math.frexp(min_len2)[1] - 1
+    # triangle lists: tcount becomes each point's start, then its end
+    acc = 0
+    max_t = 0
+    for p in range(n_points):
+        c = tcount[p]
+        tcount[p] = acc
+        acc += c
+        max_t = max(max_t, c)
+    tcount[n_points] = acc
+    tstart = tcount.copy()
+    for t in range(m):
+        if tb[t] >= 0:
+            for c in range(3):
+                p = trec[t, T_P + c]
+                tref[tcount[p]] = t
+                tcount[p] += 1
+            b = _bucket(len2[t], e0)
+            tb[t] = b
+            counts[b] += 1
+    for b in range(N_BUCKETS):
+        counts[_COUNT_MID + (b >> 4)] += counts[b]
+        counts[_COUNT_TOP + (b >> 8)] += counts[b]
+    counters[_TREF_END] = acc
+    # vertex lists
+    vcount = np.zeros(n_points + 1, np.int32)
+    for v in range(n_vertices):
+        vcount[point_of[v]] += 1
+    acc = 0
+    max_v = 0
+    for p in range(n_points):
+        c = vcount[p]
+        vcount[p] = acc
+        acc += c
+        max_v = max(max_v, c)
+    vstart = vcount.copy()
+    for v in range(n_vertices):
+        p = point_of[v]
+        vref[vcount[p]] = v
+        vcount[p] += 1
+    counters[_VREF_END] = acc
+    for p in range(n_points):
+        pinfo[p, P_TSTART] = tstart[p]
+        pinfo[p, P_TCOUNT] = tcount[p] - tstart[p]
+        pinfo[p, P_VSTART] = vstart[p]
+        pinfo[p, P_VCOUNT] = vcount[p] - vstart[p]
+    counts[_COUNT_LOW] = 0
+    counters[_N_ALIVE] = n_alive
+    counters[_N_VERTS] = n_vertices
+    counters[_STAMP] = 0
+    counters[_COLLAPSES] = 0
+    counters[_MAX_TLIST] = max_t
+    counters[_MAX_VLIST] = max_v
+    return e0
 
 
 @jit
-def _is_degenerate(trec, t, ppos):
-    """Two corners at one point, or zero area (relative to the longest edge)."""
-    p0 = trec[t, T_P]
-    p1 = trec[t, T_P + 1]
-    p2 = trec[t, T_P + 2]
-    if p0 == p1 or p1 == p2 or p2 == p0:
-        return True
-    ax = ppos[p1, 0] - ppos[p0, 0]
-    ay = ppos[p1, 1] - ppos[p0, 1]
-    az = ppos[p1, 2] - ppos[p0, 2]
-    bx = ppos[p2, 0] - ppos[p0, 0]
-    by = ppos[p2, 1] - ppos[p0, 1]
-    bz = ppos[p2, 2] - ppos[p0, 2]
-    cx = ay * bz - az * by
-    cy = az * bx - ax * bz
-    cz = ax * by - ay * bx
-    cross2 = cx * cx + cy * cy + cz * cz
-    l2 = max(ax * ax + ay * ay + az * az, bx * bx + by * by + bz * bz)
-    return cross2 <= 1e-24 * l2 * l2
-
-
-@jit
-def _shortest_len2_or_degenerate(trec, t, ppos):
-    """`_shortest_len2`, or -1 when `_is_degenerate` (one pass over the corners for both)."""
-    p0 = trec[t, T_P]
-    p1 = trec[t, T_P + 1]
-    p2 = trec[t, T_P + 2]
+def _len2_or_degenerate(positions, v0, v1, v2, p0, p1, p2):
+    """Squared length of the shortest edge of the triangle on rows v0 v1 v2 of `positions` (at points
+    p0 p1 p2), or -1 when it is degenerate (two corners at one point, or zero area relative to the
+    longest edge)."""
     if p0 == p1 or p1 == p2 or p2 == p0:
         return -1.0
-    ax = ppos[p1, 0] - ppos[p0, 0]
-    ay = ppos[p1, 1] - ppos[p0, 1]
-    az = ppos[p1, 2] - ppos[p0, 2]
-    bx = ppos[p2, 0] - ppos[p0, 0]
-    by = ppos[p2, 1] - ppos[p0, 1]
-    bz = ppos[p2, 2] - ppos[p0, 2]
+    ax = positions[v1, 0] - positions[v0, 0]
+    ay = positions[v1, 1] - positions[v0, 1]
+    az = positions[v1, 2] - positions[v0, 2]
+    bx = positions[v2, 0] - positions[v0, 0]
+    by = positions[v2, 1] - positions[v0, 1]
+    bz = positions[v2, 2] - positions[v0, 2]
     cx = ay * bz - az * by
     cy = az * bx - ax * bz
     cz = ax * by - ay * bx
@@ -275,90 +348,49 @@ def _shortest_len2_or_degenerate(trec, t, ppos):
     return min(la, lb, lc)
 
 
-# ------------------------------------------------------------------------------------------------ setup
 @jit
-def _build(tri, tri_mat, point_of, ppos, trec, tb, vint, pinfo, tref, vref, counters):
-    """Records and adjacency lists, degenerate input triangles removed, each triangle's bucket set.
-    Returns e0, the binary exponent below the shortest input edge (bucket 0)."""
-    m = tri.shape[0]
-    n_points = ppos.shape[0]
-    n_vertices = point_of.shape[0]
-    for v in range(n_vertices):
-        vint[v, V_POINT] = point_of[v]
-        vint[v, V_ALIVE] = 1
-    n_alive = 0
-    min_len2 = np.inf
-    for t in range(m):
-        for c in range(3):
-            trec[t, T_V + c] = tri[t, c]
-            trec[t, T_P + c] = point_of[tri[t, c]]
-        trec[t, T_MAT] = tri_mat[t]
-        if _is_degenerate(trec, t, ppos):
-            tb[t] = -1
-        else:
-            tb[t] = 0
-            n_alive += 1
-            min_len2 = min(min_len2, _shortest_len2(trec, t, ppos))
-    e0 = 0
-    if n_alive:
-        e0 = math.frexp(min_len2)[1] - 1
-    pinfo[:, P_TCOUNT] = 0
-    for t in range(m):
-        if tb[t] >= 0:
-            for c in range(3):
-                pinfo[trec[t, T_P + c], P_TCOUNT] += 1
-    acc = 0
-    for p in range(n_points):
-        pinfo[p, P_TSTART] = acc
-        acc += pinfo[p, P_TCOUNT]
-        pinfo[p, P_TCOUNT] = 0
-    for t in range(m):
-        if tb[t] >= 0:
-            for c in range(3):
-                p = trec[t, T_P + c]
-                tref[pinfo[p, P_TSTART] + pinfo[p, P_TCOUNT]] = t
-                pinfo[p, P_TCOUNT] += 1
-    counters[_TREF_END] = acc
-    pinfo[:, P_VCOUNT] = 0
-    for v in range(n_vertices):
-        pinfo[point_of[v], P_VCOUNT] += 1
-    acc = 0
-    for p in range(n_points):
-        pinfo[p, P_VSTART] = acc
-        acc += pinfo[p, P_VCOUNT]
-        pinfo[p, P_VCOUNT] = 0
-    for v in range(n_vertices):
-        p = point_of[v]
-        vref[pinfo[p, P_VSTART] + pinfo[p, P_VCOUNT]] = v
-        pinfo[p, P_VCOUNT] += 1
-    counters[_VREF_END] = acc
-    for t in range(m):
-        if tb[t] >= 0:
-            tb[t] = _bucket(_shortest_len2(trec, t, ppos), e0)
-    counters[_N_ALIVE] = n_alive
-    counters[_N_VERTS] = n_vertices
-    counters[_STAMP] = 0
-    counters[_COLLAPSES] = 0
-    counters[_MAX_TLIST] = 0
-    counters[_MAX_VLIST] = 0
-    for p in range(n_points):
-        counters[_MAX_TLIST] = max(counters[_MAX_TLIST], pinfo[p, P_TCOUNT])
-        counters[_MAX_VLIST] = max(counters[_MAX_VLIST], pinfo[p, P_VCOUNT])
-    return e0
-
-
-@jit
-def _fill_buckets(order, tb, counts, bhead, bfill, bslots, bnext, counters):
-    """Every alive triangle onto its bucket's stack, in the seeded `order` (tb: bucket of each, -1 dead)."""
+def _fill_buckets(tb, counts, bhead, bfill, bslots, bnext, counters, rng):
+    """Every alive triangle onto its bucket's stack (tb: bucket of each, -1 dead; counts: as counted by
+    `_build`), each bucket's members in a seeded random order: sorted into place by bucket in one pass
+    over the triangles, then shuffled within each bucket (Fisher-Yates), so that no pass reads the
+    triangles at random."""
     bhead[:] = -1
     counters[_FREE_BLOCK] = -1
     counters[_BLOCK_END] = 0
-    for i in range(order.shape[0]):
-        t = order[i]
+    start = np.empty(N_BUCKETS + 1, np.int64)
+    acc = 0
+    for b in range(N_BUCKETS):
+        start[b] = acc
+        acc += counts[b]
+    start[N_BUCKETS] = acc
+    cursor = start[:N_BUCKETS].copy()
+    flat = np.empty(acc, np.int32)
+    for t in range(tb.shape[0]):
         b = tb[t]
         if b >= 0:
-            _count_add(counts, b, 1)
-            _push(b, t, bhead, bfill, bslots, bnext, counters)
+            flat[cursor[b]] = t
+            cursor[b] += 1
+    for b in range(N_BUCKETS):
+        s0 = start[b]
+        for i in range(start[b + 1] - 1, s0, -1):
+            k = s0 + _below(rng, i - s0 + 1)
+            x = flat[i]
+            flat[i] = flat[k]
+            flat[k] = x
+        # the stack that pushing flat[s0:] in order would build: full blocks, the newest on top
+        c = start[b + 1] - s0
+        if c == 0:
+            continue
+        k0 = counters[_BLOCK_END]
+        n_blocks = (c + BLOCK - 1) // BLOCK
+        for i in range(c):
+            bslots[k0 + i // BLOCK, i % BLOCK] = flat[s0 + i]
+        bnext[k0] = -1
+        for k in range(k0 + 1, k0 + n_blocks):
+            bnext[k] = k - 1
+        bhead[b] = k0 + n_blocks - 1
+        bfill[b] = c - BLOCK * (n_blocks - 1)
+        counters[_BLOCK_END] = k0 + n_blocks
 
 
 @jit
@@ -422,6 +454,9 @@ def _collapse_run(
     hm = np.zeros(buf, np.bool_)
     ho = np.zeros(buf, np.bool_)
     newn = np.empty((buf, 3))
+    gx = np.empty(buf, np.int64)
+    grow = np.empty((buf, 4), np.int64)
+    gpos = np.empty((buf, 9))
     lids = np.zeros(k_links, np.int32)
     lw = np.zeros(k_links)
     inv_k = 1.0 / samples
@@ -444,12 +479,51 @@ def _collapse_run(
         if counters[_BLOCK_END] + tmax + 1 > bnext.shape[0]:
             return _NEED_BLOCKS
         # -- 1. the triangle the original's K samples would have found (see module docstring)
-        u = (np.float64(_next_random(rng) >> np.uint64(11)) + 1.0) * (1.0 / 9007199254740992.0)
+        # (helpers written out as in step 3)
+        rng[0] += _GOLDEN
+        u = (np.float64(_mix(rng[0]) >> np.uint64(11)) + 1.0) * (1.0 / 9007199254740992.0)
         j = int(n * (1.0 - math.exp(math.log(u) * inv_k)))
         if j >= n:
             j = n - 1
-        b = _count_find(counts, j)
-        t = _pick(b, tb, bhead, bfill, bslots, bnext, counters, rng)
+        # the bucket holding the j-th triangle in bucket order: three scans of at most 16 steps (see
+        # _COUNT_MID); low runs that became empty mostly stay empty (the shortest edges go first)
+        c = counts[_COUNT_LOW]
+        while counts[_COUNT_TOP + c] == 0:
+            c += 1
+        counts[_COUNT_LOW] = c
+        rem = j
+        while rem >= counts[_COUNT_TOP + c]:
+            rem -= counts[_COUNT_TOP + c]
+            c += 1
+        g = c << 4
+        while rem >= counts[_COUNT_MID + g]:
+            rem -= counts[_COUNT_MID + g]
+            g += 1
+        b = g << 4
+        while rem >= counts[b]:
+            rem -= counts[b]
+            b += 1
+        # a random current member among the newest BLOCK entries of bucket b. Stale entries (triangles
+        # that died or moved to another bucket) are dropped: the whole head block at once (its reads
+        # are independent, so they overlap in memory), then the choice is uniform among the current
+        # members, which is the same as drawing slots at random and dropping stale ones until a current
+        # one comes up
+        while True:
+            h = bhead[b]
+            f = 0
+            for s in range(bfill[b]):
+                x = bslots[h, s]
+                bslots[h, f] = x  # no branch: slot f <= s is read already
+                f += tb[x] == b
+            if f > 0:
+                bfill[b] = f
+                break
+            bhead[b] = bnext[h]
+            bnext[h] = counters[_FREE_BLOCK]
+            counters[_FREE_BLOCK] = h
+            bfill[b] = BLOCK
+        rng[0] += _GOLDEN
+        t = bslots[h, np.int64(((_mix(rng[0]) >> np.uint64(32)) * np.uint64(f)) >> np.uint64(32))]
         # -- its shortest edge
         best = np.inf
         ca = 0
@@ -485,37 +559,52 @@ def _collapse_run(
             hm = np.zeros(buf, np.bool_)
             ho = np.zeros(buf, np.bool_)
             newn = np.empty((buf, 3))
+            gx = np.empty(buf, np.int64)
+            grow = np.empty((buf, 4), np.int64)
+            gpos = np.empty((buf, 9))
         counters[_STAMP] += 1
         stamp = counters[_STAMP]
         mx = 0.5 * (ppos[pa, 0] + ppos[pb, 0])
         my = 0.5 * (ppos[pa, 1] + ppos[pb, 1])
         mz = 0.5 * (ppos[pa, 2] + ppos[pb, 2])
-        tu = 0.5 * (vflt[ea, F_U] + vflt[eb, F_U])
-        tv = 0.5 * (vflt[ea, F_V] + vflt[eb, F_V])
-        # -- 2. triangles around the edge: those with both points die, the others move a corner
+        _prefetch(vflt, ea)  # read after step 2; a prefetch does not hold up the reads of step 2
+        _prefetch(vflt, eb)
+        # -- 2. triangles around the edge: those with both points die, the others move a corner. The
+        # rows are first read in loops without branches, so that their (cold) reads overlap: a branch
+        # mispredicted in a loop that reads would cancel the reads issued after it
+        na = pinfo[pa, P_TCOUNT]
+        sa = pinfo[pa, P_TSTART]
+        sb = pinfo[pb, P_TSTART]
+        for i in range(na):
+            gx[i] = tref[sa + i]
+        for i in range(na, nt_in):
+            gx[i] = tref[sb + i - na]
+        for i in range(nt_in):
+            x = gx[i]
+            grow[i, 0] = tb[x]
+            grow[i, 1] = trec[x, T_P]
+            grow[i, 2] = trec[x, T_P + 1]
+            grow[i, 3] = trec[x, T_P + 2]
         ns = 0
         nd = 0
-        for side in range(2):
-            p = pa if side == 0 else pb
-            s0 = pinfo[p, P_TSTART]
-            for i in range(s0, s0 + pinfo[p, P_TCOUNT]):
-                x = tref[i]
-                if tb[x] < 0:
+        for i in range(nt_in):
+            if grow[i, 0] < 0:
+                continue
+            q0 = grow[i, 1]
+            q1 = grow[i, 2]
+            q2 = grow[i, 3]
+            has_a = (q0 == pa) | (q1 == pa) | (q2 == pa)
+            has_b = (q0 == pb) | (q1 == pb) | (q2 == pb)
+            if has_a and has_b:
+                if i >= na:  # already found in pa's list
                     continue
-                has_a = False
-                has_b = False
-                for c in range(3):
-                    q = trec[x, T_P + c]
-                    has_a = has_a or q == pa
-                    has_b = has_b or q == pb
-                if has_a and has_b:
-                    if side == 1:  # already found in pa's list
-                        continue
-                    dele[nd] = x
-                    nd += 1
-                else:
-                    surv[ns] = x
-                    ns += 1
+                dele[nd] = gx[i]
+                nd += 1
+            else:
+                surv[ns] = gx[i]
+                ns += 1
+        tu = 0.5 * (vflt[ea, F_U] + vflt[eb, F_U])
+        tv = 0.5 * (vflt[ea, F_V] + vflt[eb, F_V])
         # -- the common case: one vertex at each point, one material around: no splits, no matching
         fast = pinfo[pa, P_VCOUNT] == 1 and pinfo[pb, P_VCOUNT] == 1
         if fast:
@@ -696,27 +785,78 @@ def _collapse_run(
         ppos[pa, 0] = mx
         ppos[pa, 1] = my
         ppos[pa, 2] = mz
+        # (the counting, a push onto a bucket's stack and `_len2_or_degenerate` are written out: a call
+        # of a numba function with array arguments costs about 0.1 us here, as much as the rest of a
+        # triangle's update; functions of scalars only, like `_bucket`, cost nothing)
         for i in range(nd):
             x = dele[i]
-            _count_add(counts, tb[x], -1)
+            ob = tb[x]
+            counts[ob] -= 1
+            counts[_COUNT_MID + (ob >> 4)] -= 1
+            counts[_COUNT_TOP + (ob >> 8)] -= 1
             tb[x] = -1
         n -= nd
         tref_end = counters[_TREF_END]
         nt = 0
+        for i in range(ns):  # the corners' positions first, without branches (as above)
+            x = surv[i]
+            for c in range(3):
+                q = trec[x, T_P + c]
+                gpos[i, 3 * c] = ppos[q, 0]
+                gpos[i, 3 * c + 1] = ppos[q, 1]
+                gpos[i, 3 * c + 2] = ppos[q, 2]
         for i in range(ns):
             x = surv[i]
-            len2 = _shortest_len2_or_degenerate(trec, x, ppos)
-            if len2 < 0.0:
-                _count_add(counts, tb[x], -1)
-                tb[x] = -1
-                n -= 1
-                continue
-            nb = _bucket(len2, e0)
-            if nb != tb[x]:
-                _count_add(counts, tb[x], -1)
-                _count_add(counts, nb, 1)
+            p0 = trec[x, T_P]
+            p1 = trec[x, T_P + 1]
+            p2 = trec[x, T_P + 2]
+            ax = gpos[i, 3] - gpos[i, 0]
+            ay = gpos[i, 4] - gpos[i, 1]
+            az = gpos[i, 5] - gpos[i, 2]
+            bx = gpos[i, 6] - gpos[i, 0]
+            by = gpos[i, 7] - gpos[i, 1]
+            bz = gpos[i, 8] - gpos[i, 2]
+            cx = ay * bz - az * by
+            cy = az * bx - ax * bz
+            cz = ax * by - ay * bx
+            la = ax * ax + ay * ay + az * az
+            lb = bx * bx + by * by + bz * bz
+            dx = bx - ax
+            dy = by - ay
+            dz = bz - az
+            l2 = max(la, lb)
+            nb = -1  # degenerate: two corners at one point, or zero area relative to the longest edge
+            if not (p0 == p1 or p1 == p2 or p2 == p0 or cx * cx + cy * cy + cz * cz <= 1e-24 * l2 * l2):
+                nb = _bucket(min(la, lb, dx * dx + dy * dy + dz * dz), e0)
+            ob = tb[x]
+            if nb != ob:
+                counts[ob] -= 1
+                counts[_COUNT_MID + (ob >> 4)] -= 1
+                counts[_COUNT_TOP + (ob >> 8)] -= 1
                 tb[x] = nb
-                _push(nb, x, bhead, bfill, bslots, bnext, counters)
+                if nb < 0:
+                    n -= 1
+                    continue
+                counts[nb] += 1
+                counts[_COUNT_MID + (nb >> 4)] += 1
+                counts[_COUNT_TOP + (nb >> 8)] += 1
+                if (nb >> 8) < counts[_COUNT_LOW]:
+                    counts[_COUNT_LOW] = nb >> 8
+                h = bhead[nb]
+                f = bfill[nb]
+                if h < 0 or f == BLOCK:
+                    k = counters[_FREE_BLOCK]
+                    if k >= 0:
+                        counters[_FREE_BLOCK] = bnext[k]
+                    else:
+                        k = counters[_BLOCK_END]
+                        counters[_BLOCK_END] += 1
+                    bnext[k] = h
+                    bhead[nb] = k
+                    h = k
+                    f = 0
+                bslots[h, f] = x
+                bfill[nb] = f + 1
             tref[tref_end + nt] = x
             nt += 1
         pinfo[pa, P_TSTART] = tref_end
@@ -760,39 +900,50 @@ def simplify_mesh(
     k_links = mesh.influences if skinned else 0
 
     point_of, first = weld_positions(np.ascontiguousarray(mesh.positions + 0.0).view(np.uint64))
-    ppos = mesh.positions[first]
-    n_points = len(ppos)
+    n_points = len(first)
+    prec = _aligned_zeros((n_points, 8), np.float64)
+    ppos = prec[:, :3]
+    pinfo = prec.view(np.int32)[:, _PINFO_COLUMN : _PINFO_COLUMN + 4]
 
     vcap = n_in + int(SLACK * (n_in // 4 + 1024))
-    vint = np.zeros((vcap, V_WIDTH), np.int32)
-    vflt = np.zeros((vcap, F_WIDTH))
-    vflt[:n_in, F_U : F_V + 1] = mesh.uvs
-    vflt[:n_in, F_N : F_N + 3] = mesh.normals
+    vrec = _aligned_zeros((vcap, 8), np.float64)
+    vflt, vint = _vertex_views(vrec)
     vids = np.zeros((vcap, k_links), np.int32)
     vw = np.zeros((vcap, k_links))
     if skinned:
         vids[:n_in] = mesh.bone_ids
         vw[:n_in] = mesh.bone_weights
-    trec = np.zeros((m, T_WIDTH), np.int32)
-    tb = np.zeros(m, np.int32)
-    pinfo = np.zeros((n_points, 4), np.int64)
-    tref = np.empty(3 * m + int(SLACK * (3 * m + 1024)), np.int32)
+    trec = _aligned_zeros((m, T_WIDTH), np.int32)
+    tb = trec[:, T_B]
+    tref = np.empty(3 * m + int(SLACK * (4 * m + 1024)), np.int32)  # a collapse appends ~7 for 2 removed
     vref = np.empty(n_in + int(SLACK * (n_in + 2 * m + 1024)), np.int32)
-    counts = np.zeros(N_BUCKETS + N_BUCKETS // 256, np.int32)
+    counts = np.zeros(_COUNT_SIZE, np.int32)
     bhead = np.empty(N_BUCKETS, np.int32)
     bfill = np.zeros(N_BUCKETS, np.int32)
     counters = np.zeros(_N_COUNTERS, np.int64)
     rng_stream = np.random.default_rng(seed)
-    order = rng_stream.permutation(m).astype(np.int32)
-    rng = np.array([rng_stream.integers(0, 2**63, dtype=np.int64)], dtype=np.uint64)
+    rng = np.array(rng_stream.integers(0, 2**63, size=2, dtype=np.int64), dtype=np.uint64)
+    fill_rng, rng = rng[:1].copy(), rng[1:].copy()
     e0 = _build(
-        mesh.triangles, mesh.material_ids, point_of, ppos, trec, tb, vint, pinfo, tref, vref, counters
+        (mesh.positions, mesh.uvs, mesh.normals, mesh.triangles, mesh.material_ids),
+        point_of,
+        first,
+        ppos,
+        vflt,
+        trec,
+        tb,
+        vint,
+        pinfo,
+        tref,
+        vref,
+        counts,
+        counters,
     )
-    used_buckets = int(np.count_nonzero(np.bincount(tb[tb >= 0], minlength=1)))
+    used_buckets = int(np.count_nonzero(counts[:N_BUCKETS]))
     n_blocks = m // BLOCK + used_buckets + 1 + int(SLACK * (m // 8 + N_BUCKETS))  # 1st terms: the fill
     bslots = np.empty((n_blocks, BLOCK), np.int32)
     bnext = np.empty(n_blocks, np.int32)
-    _fill_buckets(order, tb, counts, bhead, bfill, bslots, bnext, counters)
+    _fill_buckets(tb, counts, bhead, bfill, bslots, bnext, counters, fill_rng)
 
     n_start = int(counters[_N_ALIVE])
     to_remove = max(n_start - target_triangles, 1)
@@ -832,8 +983,8 @@ def simplify_mesh(
                 pinfo,
                 P_TSTART,
                 tref,
-                tb.reshape(-1, 1),
-                0,
+                trec,
+                T_B,
                 0,
                 counters,
                 _TREF_END,
@@ -844,7 +995,9 @@ def simplify_mesh(
                 pinfo, P_VSTART, vref, vint, V_ALIVE, 1, counters, _VREF_END, 4 * int(counters[_MAX_VLIST])
             )
         elif status == _NEED_VERTS:
-            vint, vflt, vids, vw = (np.concatenate([a, np.zeros_like(a)]) for a in (vint, vflt, vids, vw))
+            vrec = _grown(vrec)
+            vflt, vint = _vertex_views(vrec)
+            vids, vw = _grown(vids), _grown(vw)
         elif status == _NEED_BLOCKS:
             bslots = np.concatenate([bslots, np.empty_like(bslots)])
             bnext = np.concatenate([bnext, np.empty_like(bnext)])
@@ -877,6 +1030,26 @@ def simplify_mesh(
     return out, info
 
 
+def _aligned_zeros(shape: tuple[int, ...], dtype) -> np.ndarray:
+    """np.zeros on a 64-byte (cache line) boundary."""
+    size = math.prod(shape) * np.dtype(dtype).itemsize
+    raw = np.zeros(size + 64, np.uint8)
+    start = -raw.ctypes.data % 64
+    return raw[start : start + size].view(dtype).reshape(shape)
+
+
+def _vertex_views(vrec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(vflt, vint): the float and int32 fields of the vertex records (see F_U, V_POINT)."""
+    return vrec[:, :5], vrec.view(np.int32)[:, _VINT_COLUMN : _VINT_COLUMN + 5]
+
+
+def _grown(a: np.ndarray) -> np.ndarray:
+    """`a` with as many zero rows again, aligned like `_aligned_zeros`."""
+    out = _aligned_zeros((2 * a.shape[0], *a.shape[1:]), a.dtype)
+    out[: a.shape[0]] = a
+    return out
+
+
 def _check_cancel(cancel: threading.Event | None) -> None:
     if cancel is not None and cancel.is_set():
         raise Cancelled("simplification cancelled")
@@ -894,15 +1067,45 @@ def _compacted_refs(pinfo, start_col, refs, records, alive_col, alive_min, count
 
 def _compacted_mesh(trec, tb, vint, vflt, vids, vw, ppos, skinned) -> Mesh:
     """The alive triangles over the vertices they use (unused vertices dropped, order kept)."""
-    alive = tb >= 0
-    kept = trec[alive, T_V : T_V + 3]
-    used, inverse = np.unique(kept, return_inverse=True)
+    tri, mats, used = _alive_triangles(trec, tb, vint.shape[0])
     return Mesh(
         ppos[vint[used, V_POINT]],
         vflt[used, F_N : F_N + 3],
         vflt[used, F_U : F_V + 1],
-        inverse.reshape(-1, 3).astype(np.int32),
-        trec[alive, T_MAT],
+        tri,
+        mats,
         vids[used] if skinned else None,
         vw[used] if skinned else None,
     )
+
+
+@jit
+def _alive_triangles(trec, tb, n_vertices):
+    """The alive triangles (in order) renumbered over the vertices they use, their materials, and the
+    used vertices in increasing order (what np.unique(..., return_inverse=True) gives, without a sort)."""
+    new_id = np.full(n_vertices, -1, np.int32)
+    n_alive = 0
+    for t in range(tb.shape[0]):
+        if tb[t] >= 0:
+            n_alive += 1
+            for c in range(3):
+                new_id[trec[t, T_V + c]] = 0
+    n_used = 0
+    for v in range(n_vertices):
+        if new_id[v] == 0:
+            new_id[v] = n_used
+            n_used += 1
+    used = np.empty(n_used, np.int64)
+    for v in range(n_vertices):
+        if new_id[v] >= 0:
+            used[new_id[v]] = v
+    tri = np.empty((n_alive, 3), np.int32)
+    mats = np.empty(n_alive, np.int32)
+    i = 0
+    for t in range(tb.shape[0]):
+        if tb[t] >= 0:
+            for c in range(3):
+                tri[i, c] = new_id[trec[t, T_V + c]]
+            mats[i] = trec[t, T_MAT]
+            i += 1
+    return tri, mats, used
