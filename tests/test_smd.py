@@ -704,3 +704,20 @@ def test_corpus_written_smd_reads_in_srctools(corpus, tmp_path, name, flavor):
     if flavor == "source":
         assert back.mesh.vertex_count == m.mesh.vertex_count
         np.testing.assert_array_equal(back.mesh.positions, m.mesh.positions)
+
+
+def test_writer_groups_triangles_so_material_order_survives(tmp_path):
+    # The simplifier may leave materials interleaved in any order; a reader meets materials in file order.
+    positions = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], float)
+    mesh = Mesh(
+        positions,
+        np.tile([0.0, 0, 1], (4, 1)),
+        positions[:, :2],
+        [[0, 1, 2], [1, 3, 2], [2, 3, 0]],
+        [1, 0, 1],
+    )
+    model = Model(mesh, [Material("first.bmp"), Material("second.bmp")])
+    smd.write(model, tmp_path / "m.smd")
+    back = smd.read(tmp_path / "m.smd")
+    assert [m.name for m in back.materials] == ["first.bmp", "second.bmp"]
+    assert np.bincount(back.mesh.material_ids).tolist() == [1, 2]

@@ -1352,7 +1352,9 @@ def _triangles_text(model: Model, skeleton: Skeleton, flavor: str, path: Path) -
             log.warning("material name %r has spaces, which studiomdl does not accept", name)
     names_arr = np.array([*names, "default"], dtype=object)
     mat = np.where((mesh.material_ids >= 0) & (mesh.material_ids < len(names)), mesh.material_ids, len(names))
+    # grouped by material, in the model's order, so that a reader meets the materials in that order
+    order = np.argsort(mat, kind="stable")
     table = np.empty((mesh.triangle_count, 4), dtype=object)
-    table[:, 0] = names_arr[mat]
-    table[:, 1:] = lines[mesh.triangles]
+    table[:, 0] = names_arr[mat[order]]
+    table[:, 1:] = lines[mesh.triangles[order]]
     return "triangles\n" + "\n".join(table.ravel().tolist()) + "\nend\n"
