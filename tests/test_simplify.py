@@ -427,6 +427,86 @@ def test_shortest_edge_method_is_dispatched():
     assert abs(out.mesh.triangle_count - 640) <= 2
 
 
+GAME_MODELS = {
+    "dwarf": "goldsrc-dwarf/ref.SMD",
+    "cottage": "obj-cottage/cottage.obj",
+    "goblin": "source-goblin/Goblin_Reference.smd",
+}
+
+
+@pytest.mark.corpus
+@pytest.mark.parametrize("ratio", [0.1, 0.02])
+@pytest.mark.parametrize("name", sorted(GAME_MODELS))
+def test_textured_game_models_reach_the_target_by_relaxing_seams(corpus, name, ratio):
+    import meshreducer
+
+    model = meshreducer.load(corpus / GAME_MODELS[name])
+    src = model.mesh
+    out, info = simplify_with_info(model, ratio=ratio)
+    mesh = out.mesh
+    assert abs(mesh.triangle_count - info["target"]) <= 2, info["reason"]
+    assert info["reason"] == "target reached"
+    # no triangle turned against the input triangle it descends from
+    source = info["source_triangles"]
+    assert len(source) == mesh.triangle_count
+    dots = np.einsum(
+        "ij,ij->i",
+        triangle_normals(mesh.positions, mesh.triangles),
+        triangle_normals(src.positions, src.triangles[source]),
+    )
+    assert np.all(dots > 0.0), f"{np.count_nonzero(dots <= 0.0)} triangles turned over"
+    assert np.array_equal(mesh.material_ids, src.material_ids[source])
+    _, counts = edges_of(welded(mesh))
+    assert np.all(counts <= 2), "a non-manifold edge appeared"
+    # every corner keeps a uv of its material's texture
+    for material in np.unique(mesh.material_ids):
+        uv = mesh.uvs[mesh.triangles[mesh.material_ids == material]].reshape(-1, 2)
+        ref = src.uvs[src.triangles[src.material_ids == material]].reshape(-1, 2)
+        assert np.all((uv >= ref.min(axis=0) - 1e-9) & (uv <= ref.max(axis=0) + 1e-9))
+    if src.bone_ids is not None:
+        assert mesh.bone_ids.shape == (mesh.vertex_count, src.bone_ids.shape[1])
+        assert np.allclose(mesh.bone_weights.sum(axis=1), 1.0)
+        assert np.all(mesh.bone_weights >= 0.0)
+        assert set(np.unique(mesh.bone_ids[mesh.bone_weights > 0])) <= set(np.unique(src.bone_ids))
+
+
+@pytest.mark.corpus
+def test_a_model_of_separate_parts_stops_at_their_minimum_and_says_so(corpus):
+    import meshreducer
+
+    model = meshreducer.load(corpus / "source-goblin" / "Goblin_Reference.smd")
+    out, info = simplify_with_info(model, ratio=0.005)  # 12 triangles asked of a model of 9 pieces
+    assert info["reason"].startswith("no collapse possible: the model is ")
+    assert "separate parts" in info["reason"]
+    parts = int(info["reason"].split("the model is ")[1].split()[0])
+    assert parts > 1 and info["target"] < out.mesh.triangle_count <= 4 * parts
+
+
+@pytest.mark.corpus
+def test_seams_hold_while_the_target_can_be_reached_with_them(corpus):
+    import meshreducer
+
+    model = meshreducer.load(corpus / "source-goblin" / "Goblin_Reference.smd")
+    kept, kept_info = simplify_with_info(model, ratio=0.1, relax_seams=False)
+    out, info = simplify_with_info(model, ratio=0.1)
+    assert kept_info["reason"] == info["reason"] == "target reached"
+    assert info["seams_relaxed_at"] is None and info["relaxed"] == []
+    assert np.array_equal(out.mesh.triangles, kept.mesh.triangles)
+    assert np.array_equal(out.mesh.uvs, kept.mesh.uvs)
+
+
+def test_relaxing_stops_at_a_genuine_topology_limit_and_says_why():
+    # a closed textured cube cut into uv islands (a face each): relaxing lets islands merge down to a
+    # tetrahedron-like closed solid, but a closed surface keeps at least 4 triangles
+    cube, _ = textured_cube(2)
+    out, info = simplify_with_info(Model(cube), triangles=2)
+    assert out.mesh.triangle_count == 4
+    assert info["reason"].startswith("no collapse possible") and "link condition" in info["reason"]
+    assert info["relaxed"], "stuck on the islands without relaxing them"
+    _, counts = edges_of(welded(out.mesh))
+    assert np.all(counts == 2) and euler(out.mesh) == 2
+
+
 @pytest.mark.corpus
 def test_relaxing_seams_reduces_a_textured_game_model_further(corpus):
     import meshreducer
@@ -443,4 +523,5 @@ def test_relaxing_seams_reduces_a_textured_game_model_further(corpus):
         assert np.all(
             (mesh.uvs >= model.mesh.uvs.min(axis=0) - 1e-9) & (mesh.uvs <= model.mesh.uvs.max(axis=0) + 1e-9)
         )
-    assert info["reason"].startswith("no collapse possible")  # uv islands allow no fewer; it says so
+    assert info["reason"] == "target reached" and abs(relaxed.mesh.triangle_count - info["target"]) <= 2
+    assert kept_info["reason"].startswith("no collapse possible")  # uv islands allow no fewer; it says so

@@ -62,7 +62,10 @@ def simplify_with_info(
     method's own error estimate relative to the bounding-box diagonal (quadric: the largest RMS distance
     to the planes of a collapse; shortest-edge: the longest edge collapsed). Method options (`**method_options`):
     quadric takes uv_weight, normal_weight, border_weight, seam_weight, normalize_cost, strategy
-    ("passes" or "heap") and relax_seams; shortest-edge takes samples.
+    ("passes" or "heap") and relax_seams; shortest-edge takes samples. Quadric also gives ``relaxed``:
+    (level, triangles) for each time it loosened the seam rules to reach the target (1: seam ends and
+    crossings move; 2: vertices leave seams and cross uv islands; 3: material borders move too), and
+    ``source_triangles``: for each output triangle, the input triangle it descends from.
     """
     if method not in METHODS:
         raise SimplifyError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")

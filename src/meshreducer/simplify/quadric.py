@@ -58,12 +58,21 @@ log = logging.getLogger(__name__)
 
 # divisions are guarded where it matters: no Python exception checks in the kernels
 kernel = jit(error_model="numpy")
+# numba passes every array argument of a call with its reference count taken and dropped: the per-collapse
+# helpers, called with dozens of arrays, are inlined into their loops instead
+inline_kernel = jit(error_model="numpy", inline="always")
 
 QN = 11  # geometric quadric: a00 a11 a22 a01 a02 a12 b0 b1 b2 c w (w = summed area)
 AQ0 = 11  # attribute quadric head: M (6, as above), bvec (3), c, W; then per channel G (3), D
 
+_SCRATCH = 1 << 16  # corners of one vertex that a collapse may gather
 FLIP_COS = 0.25  # a triangle whose normal turns by more than ~75 degrees counts as flipped
 REGULARIZE = 1e-4  # pull toward the edge midpoint along directions the quadric leaves free
+
+# relaxation levels (st[_RELAXED]) taken in turn while the target is out of reach
+_STRICT, _COMPLEX_FREE, _FREE, _FREE_MATERIALS = 0, 1, 2, 3
+# flags per position vertex
+_ON_BORDER, _MATERIAL_BORDER = 1, 2
 
 # run_collapses status
 _TARGET, _CHUNK, _EXHAUSTED, _FULL = 0, 1, 2, 3
@@ -108,7 +117,7 @@ def fill_face_quadrics(pos, tri_pos, tri_alive, q):
             _add_plane(q, v, nx, ny, nz, d, w, w)
 
 
-@kernel
+@inline_kernel
 def _add_plane(q, v, nx, ny, nz, d, w, area):
     q[v, 0] += w * nx * nx
     q[v, 1] += w * ny * ny
@@ -262,8 +271,21 @@ def _edge_triangles(a, b, head, nxt, tri_pos, tri_alive):
 
 
 @kernel
-def collapse_rule(ks, kd, nt, seam_edge, relaxed):
-    """May a vertex of kind ks move onto one of kind kd across an edge with nt triangles?"""
+def collapse_rule(ks, kd, nt, seam_edge, relaxed, fs):
+    """May a vertex of kind ks (flags fs) move onto one of kind kd across an edge with nt triangles?"""
+    if strict_rule(ks, kd, nt, seam_edge, relaxed):
+        return True
+    if relaxed < _FREE or ks == LOCKED:
+        return False
+    if fs & _ON_BORDER:  # off its border it would pinch the border: only along it
+        return nt == 1
+    # off its seam or across islands; material borders move only at the last level
+    return nt == 2 and (relaxed >= _FREE_MATERIALS or not fs & _MATERIAL_BORDER)
+
+
+@kernel
+def strict_rule(ks, kd, nt, seam_edge, relaxed):
+    """The rule while seams hold: which kinds may move where, their wedges mapping in pairs."""
     fixed = kd in (LOCKED, COMPLEX)
     if ks == MANIFOLD:  # anywhere, across an interior edge
         return nt == 2 and not seam_edge
@@ -272,7 +294,7 @@ def collapse_rule(ks, kd, nt, seam_edge, relaxed):
     if ks == SEAM:  # only along its seam, the wedge pair together
         return nt == 2 and seam_edge and (kd == SEAM or fixed)
     if ks == COMPLEX:  # once seams are relaxed, onto a neighbour whose wedges take all of its own
-        return relaxed
+        return relaxed >= _COMPLEX_FREE
     return False  # LOCKED never moves
 
 
@@ -337,8 +359,8 @@ def _solve(acc, r, mx, my, mz):
 
 # inlined into its callers: a call passing seventeen arrays cost more than the evaluation itself
 @jit(error_model="numpy", inline="always")
-def evaluate_edge(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, nxt, tri_pos, tri_wedge,
-                  tri_alive, acc, full, relaxed):  # fmt: skip
+def evaluate_edge(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, nxt, tri_pos, tri_wedge,
+                  tri_alive, acc, full, relaxed, nt_known, t0_known, t1_known):  # fmt: skip
     """The best allowed collapse of edge a-b; `full` also finds the edge's triangles and wedges.
 
     Returns (ok, cost, error, src, dst, x, y, z, u, nt, t0, t1, ws0, wd0, ws1, wd1): src moves into dst,
@@ -354,7 +376,10 @@ def evaluate_edge(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, vcoun
     if not full and not use_attr and (ka == MANIFOLD or kb == MANIFOLD):
         nt = 2  # a manifold vertex's edges are interior and no seam: ranking needs no more
     else:
-        nt, t0, t1 = _edge_triangles(a, b, head, nxt, tri_pos, tri_alive)
+        if nt_known >= 0:  # the caller has walked the corners already
+            nt, t0, t1 = nt_known, t0_known, t1_known
+        else:
+            nt, t0, t1 = _edge_triangles(a, b, head, nxt, tri_pos, tri_alive)
         if nt == 0 or nt > 2:
             return bad
         wa0 = tri_wedge[_corner_of(tri_pos, t0, a)]
@@ -366,14 +391,20 @@ def evaluate_edge(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, vcoun
             wb1 = tri_wedge[_corner_of(tri_pos, t1, b)]
     split_a = wa0 != wa1
     split_b = wb0 != wb1
-    if split_a != split_b:
+    if split_a != split_b and relaxed < _FREE:
         return bad  # a seam that ends on this edge: moving either end would tear or close it
-    seam_edge = split_a
-    ab = collapse_rule(ka, kb, nt, seam_edge, relaxed)
-    ba = collapse_rule(kb, ka, nt, seam_edge, relaxed)
+    seam_edge = split_a or split_b
+    ab = collapse_rule(ka, kb, nt, seam_edge, relaxed, flags[a])
+    ba = collapse_rule(kb, ka, nt, seam_edge, relaxed, flags[b])
     if not ab and not ba:
         return bad
-    optimal = ab and ba and ka == kb and ka != COMPLEX  # the result may go where the quadric says
+    # the result may go where the quadric says
+    optimal = (
+        ka == kb
+        and ka != COMPLEX
+        and strict_rule(ka, kb, nt, seam_edge, relaxed)
+        and strict_rule(kb, ka, nt, seam_edge, relaxed)
+    )
     flip = ba  # relabel the shorter corner list when either way is allowed
     if optimal:
         flip = vcount[b] < vcount[a] or (vcount[b] == vcount[a] and b < a)
@@ -389,7 +420,7 @@ def evaluate_edge(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, vcoun
     else:
         s, d = a, b
         ws0, wd0, ws1, wd1 = wa0, wb0, wa1, wb1
-    npairs = 2 if seam_edge else 1
+    npairs = 2 if split_a and split_b else 1
     sx, sy, sz = pos[s, 0], pos[s, 1], pos[s, 2]
     dx, dy, dz = pos[d, 0], pos[d, 1], pos[d, 2]
     ex, ey, ez = dx - sx, dy - sy, dz - sz
@@ -517,97 +548,6 @@ def rank_cost(a, b, pos, q, kind, normalize):
     return max(e, 0.0)
 
 
-@kernel
-def _wedges_pair_up(s, ws0, ws1, head, nxt, tri_wedge, tri_alive):
-    """Every live corner of s carries one of the two wedges that the edge's triangles map."""
-    c = head[s]
-    while c >= 0:
-        if tri_alive[c // 3]:
-            w = tri_wedge[c]
-            if w != ws0 and w != ws1:
-                return False
-        c = nxt[c]
-    return True
-
-
-@kernel
-def _has_triangle(v, c1, c2, head, nxt, tri_pos, tri_alive):
-    c = head[v]
-    while c >= 0:
-        t = c // 3
-        if tri_alive[t]:
-            i0, i1, i2 = tri_pos[3 * t], tri_pos[3 * t + 1], tri_pos[3 * t + 2]
-            if (i0 == c1 or i1 == c1 or i2 == c1) and (i0 == c2 or i1 == c2 or i2 == c2):
-                return True
-        c = nxt[c]
-    return False
-
-
-@kernel
-def _link_condition(s, d, nt, t0, t1, head, nxt, tri_pos, tri_alive, mark, mark2, tag):
-    """Link(s) and link(d) meet exactly in link(s-d): the nt apexes of the edge's triangles, no edge."""
-    c = head[s]
-    while c >= 0:
-        t = c // 3
-        if tri_alive[t]:
-            for k in range(3):
-                mark[tri_pos[3 * t + k]] = tag
-        c = nxt[c]
-    common = 0
-    c = head[d]
-    while c >= 0:
-        t = c // 3
-        if tri_alive[t]:
-            for k in range(3):
-                v = tri_pos[3 * t + k]
-                if v != s and v != d and mark[v] == tag and mark2[v] != tag:
-                    mark2[v] = tag
-                    common += 1
-        c = nxt[c]
-    if common != nt:
-        return False
-    if (
-        nt == 2
-    ):  # nor in the edge between the apexes: triangles (s, c1, c2) and (d, c1, c2) would fold together
-        c1 = tri_pos[3 * t0] + tri_pos[3 * t0 + 1] + tri_pos[3 * t0 + 2] - s - d
-        c2 = tri_pos[3 * t1] + tri_pos[3 * t1 + 1] + tri_pos[3 * t1 + 2] - s - d
-        if _has_triangle(s, c1, c2, head, nxt, tri_pos, tri_alive) and _has_triangle(
-            d, c1, c2, head, nxt, tri_pos, tri_alive
-        ):
-            return False
-    return True
-
-
-@kernel
-def _flips(v, other, x, y, z, pos, head, nxt, tri_pos, tri_alive, ref):
-    """Would moving v to (x, y, z) turn a triangle of v (one without `other`) by more than ~75 degrees?"""
-    c = head[v]
-    while c >= 0:
-        t = c // 3
-        if tri_alive[t]:
-            k = c - 3 * t
-            i1 = tri_pos[3 * t + (k + 1) % 3]
-            i2 = tri_pos[3 * t + (k + 2) % 3]
-            if i1 != other and i2 != other:
-                e1x, e1y, e1z = pos[i1, 0] - pos[v, 0], pos[i1, 1] - pos[v, 1], pos[i1, 2] - pos[v, 2]
-                e2x, e2y, e2z = pos[i2, 0] - pos[v, 0], pos[i2, 1] - pos[v, 1], pos[i2, 2] - pos[v, 2]
-                n0x, n0y, n0z = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
-                e1x, e1y, e1z = pos[i1, 0] - x, pos[i1, 1] - y, pos[i1, 2] - z
-                e2x, e2y, e2z = pos[i2, 0] - x, pos[i2, 1] - y, pos[i2, 2] - z
-                n1x, n1y, n1z = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
-                l0 = n0x * n0x + n0y * n0y + n0z * n0z
-                if l0 > 0.0:
-                    l1 = n1x * n1x + n1y * n1y + n1z * n1z
-                    dot = n0x * n1x + n0y * n1y + n0z * n1z
-                    if dot <= FLIP_COS * math.sqrt(l0 * l1):
-                        return True
-                    # many small turns add up: never face away from the triangle's input orientation
-                    if n1x * ref[t, 0] + n1y * ref[t, 1] + n1z * ref[t, 2] <= 0.0:
-                        return True
-        c = nxt[c]
-    return False
-
-
 # ---------------------------------------------------------------- heap of candidate collapses
 
 
@@ -644,7 +584,7 @@ def _heap_push(hkey, hid, size, key, ident):
     hid[i] = ident
 
 
-@kernel
+@inline_kernel
 def _add_candidate(a, b, cost, st, hkey, hid, ea, eb, esa, esb, stamp, sift):
     e = st[_POOL]
     if e >= ea.shape[0]:
@@ -664,7 +604,7 @@ def _add_candidate(a, b, cost, st, hkey, hid, ea, eb, esa, esb, stamp, sift):
 
 
 @kernel
-def rank_edges(pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, tail, nxt, tri_pos, tri_wedge,
+def rank_edges(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, tail, nxt, tri_pos, tri_wedge,
                tri_alive, stamp, mark, st, hkey, hid, ea, eb, esa, esb, heapify):  # fmt: skip
     """(Re)build the candidates from every live edge (a heap if `heapify`); prunes dead corners on the way."""
     st[_HSIZE] = 0
@@ -687,8 +627,8 @@ def rank_edges(pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, 
                     if not use_attr and (kind[v] == MANIFOLD or kind[x] == MANIFOLD):
                         cost = rank_cost(v, x, pos, q, kind, normalize)
                     else:
-                        r = evaluate_edge(v, x, pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, nxt,
-                                          tri_pos, tri_wedge, tri_alive, acc, False, st[_RELAXED] != 0)  # fmt: skip
+                        r = evaluate_edge(v, x, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, nxt,
+                                          tri_pos, tri_wedge, tri_alive, acc, False, st[_RELAXED], -1, -1, -1)  # fmt: skip
                         if not r[0]:
                             st[_REJ_RULE] += 1  # kinds forbid it (locked, seam or border rules)
                             continue
@@ -701,7 +641,7 @@ def rank_edges(pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, 
 
 
 @kernel
-def rerank_edges(pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, tail, nxt, tri_pos, tri_wedge,
+def rerank_edges(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, tail, nxt, tri_pos, tri_wedge,
                  tri_alive, stamp, ranked, mark, st, hkey, hid, ea, eb, esa, esb):  # fmt: skip
     """Refresh the candidates after a pass: keep those whose two ends did not change since `ranked`, and
     evaluate afresh only the edges around vertices that did (the survivors of the pass's collapses)."""
@@ -738,8 +678,8 @@ def rerank_edges(pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head
                     if not use_attr and (kind[v] == MANIFOLD or kind[x] == MANIFOLD):
                         cost = rank_cost(v, x, pos, q, kind, normalize)
                     else:
-                        r = evaluate_edge(v, x, pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, nxt,
-                                          tri_pos, tri_wedge, tri_alive, acc, False, st[_RELAXED] != 0)  # fmt: skip
+                        r = evaluate_edge(v, x, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, nxt,
+                                          tri_pos, tri_wedge, tri_alive, acc, False, st[_RELAXED], -1, -1, -1)  # fmt: skip
                         if not r[0]:
                             st[_REJ_RULE] += 1  # kinds forbid it (locked, seam or border rules)
                             continue
@@ -750,7 +690,7 @@ def rerank_edges(pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head
         ranked[v] = stamp[v]
 
 
-@kernel
+@inline_kernel
 def _prune(v, head, tail, nxt, vcount, tri_alive):
     prev = -1
     c = head[v]
@@ -772,13 +712,130 @@ def _prune(v, head, tail, nxt, vcount, tri_alive):
 # ---------------------------------------------------------------- the collapse loop
 
 
-@kernel
-def _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, tail, nxt, tri_pos,
-                  tri_wedge, tri_alive, ref, stamp, mark, mark2, st, sf, link_ids, link_w, max_error, acc, new_ids,
-                  new_w):  # fmt: skip
-    """Collapse edge a-b if every guard allows it; returns the surviving vertex, or -1."""
-    r = evaluate_edge(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, nxt, tri_pos,
-                      tri_wedge, tri_alive, acc, True, st[_RELAXED] != 0)  # fmt: skip
+@inline_kernel
+def _gather(v, head, tail, nxt, vcount, tri_alive, buf):
+    """The live corners of v into buf (their count), or -1 when they do not fit; unlinks the dead ones
+    on the way (the apexes of collapsed edges collect them, and rerank_edges prunes only moved vertices)."""
+    n = 0
+    prev = -1
+    c = head[v]
+    while c >= 0:
+        following = nxt[c]
+        if tri_alive[c // 3]:
+            if n == buf.shape[0]:
+                return -1
+            buf[n] = c
+            n += 1
+            prev = c
+        else:
+            if prev < 0:
+                head[v] = following
+            else:
+                nxt[prev] = following
+            if tail[v] == c:
+                tail[v] = prev
+            vcount[v] -= 1
+        c = following
+    return n
+
+
+@inline_kernel
+def _has_triangle_in(buf, n, c1, c2, tri_pos):
+    for i in range(n):
+        t = buf[i] // 3
+        i0, i1, i2 = tri_pos[3 * t], tri_pos[3 * t + 1], tri_pos[3 * t + 2]
+        if (i0 == c1 or i1 == c1 or i2 == c1) and (i0 == c2 or i1 == c2 or i2 == c2):
+            return True
+    return False
+
+
+@inline_kernel
+def _link_condition_in(s, d, nt, t0, t1, bs, ns, bd, nd, tri_pos, mark, mark2, tag):
+    """Link(s) and link(d) meet exactly in link(s-d): the nt apexes of the edge's triangles, no edge."""
+    for i in range(ns):
+        t = bs[i] // 3
+        for k in range(3):
+            mark[tri_pos[3 * t + k]] = tag
+    common = 0
+    for i in range(nd):
+        t = bd[i] // 3
+        for k in range(3):
+            v = tri_pos[3 * t + k]
+            if v != s and v != d and mark[v] == tag and mark2[v] != tag:
+                mark2[v] = tag
+                common += 1
+    if common != nt:
+        return False
+    if (
+        nt == 2
+    ):  # nor in the edge between the apexes: triangles (s, c1, c2) and (d, c1, c2) would fold together
+        c1 = tri_pos[3 * t0] + tri_pos[3 * t0 + 1] + tri_pos[3 * t0 + 2] - s - d
+        c2 = tri_pos[3 * t1] + tri_pos[3 * t1 + 1] + tri_pos[3 * t1 + 2] - s - d
+        if _has_triangle_in(bs, ns, c1, c2, tri_pos) and _has_triangle_in(bd, nd, c1, c2, tri_pos):
+            return False
+    return True
+
+
+@inline_kernel
+def _flips_in(v, other, x, y, z, buf, n, pos, tri_pos, ref):
+    """Would moving v to (x, y, z) turn a triangle of v (one without `other`) by more than ~75 degrees?"""
+    vx, vy, vz = pos[v, 0], pos[v, 1], pos[v, 2]
+    for i in range(n):
+        c = buf[i]
+        t = c // 3
+        k = c - 3 * t
+        i1 = tri_pos[3 * t + (k + 1) % 3]
+        i2 = tri_pos[3 * t + (k + 2) % 3]
+        if i1 == other or i2 == other:
+            continue
+        p1x, p1y, p1z = pos[i1, 0], pos[i1, 1], pos[i1, 2]
+        p2x, p2y, p2z = pos[i2, 0], pos[i2, 1], pos[i2, 2]
+        e1x, e1y, e1z = p1x - vx, p1y - vy, p1z - vz
+        e2x, e2y, e2z = p2x - vx, p2y - vy, p2z - vz
+        n0x, n0y, n0z = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
+        e1x, e1y, e1z = p1x - x, p1y - y, p1z - z
+        e2x, e2y, e2z = p2x - x, p2y - y, p2z - z
+        n1x, n1y, n1z = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
+        l0 = n0x * n0x + n0y * n0y + n0z * n0z
+        if l0 > 0.0:
+            l1 = n1x * n1x + n1y * n1y + n1z * n1z
+            dot = n0x * n1x + n0y * n1y + n0z * n1z
+            if dot <= FLIP_COS * math.sqrt(l0 * l1):
+                return True
+            # many small turns add up: never face away from the triangle's input orientation
+            if n1x * ref[t, 0] + n1y * ref[t, 1] + n1z * ref[t, 2] <= 0.0:
+                return True
+    return False
+
+
+@inline_kernel
+def _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, tail, nxt, tri_pos,
+                  tri_wedge, tri_alive, ref, stamp, mark, mark2, st, sf, link_ids, link_w, max_error,
+                  scratch):  # fmt: skip
+    """Collapse edge a-b if every guard allows it; returns the surviving vertex, or -1.
+
+    The two corner lists are walked once each, into bufa and bufb; every guard reads those. (At most 30
+    arguments, the scratch arrays in one tuple: Python passes longer calls as *args, which numba cannot inline.)
+    """
+    acc, new_ids, new_w, bufa, bufb = scratch
+    na = _gather(a, head, tail, nxt, vcount, tri_alive, bufa)
+    nb = _gather(b, head, tail, nxt, vcount, tri_alive, bufb)
+    if na < 0 or nb < 0:
+        st[_REJ_RULE] += 1  # a vertex with more corners than the scratch space: leave it be
+        return -1
+    nt = 0
+    t0 = -1
+    t1 = -1
+    for i in range(na):
+        t = bufa[i] // 3
+        if tri_pos[3 * t] == b or tri_pos[3 * t + 1] == b or tri_pos[3 * t + 2] == b:
+            if nt == 0:
+                t0 = t
+            else:
+                t1 = t
+            nt += 1
+    r = evaluate_edge(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, nxt, tri_pos,
+                      tri_wedge, tri_alive, acc, True, st[_RELAXED], nt, t0, t1)  # fmt: skip
     ok, _, error, s, d, x, y, z, u, nt, t0, t1, ws0, wd0, ws1, wd1 = r
     if not ok:
         st[_REJ_RULE] += 1
@@ -786,17 +843,25 @@ def _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, vcoun
     if error > max_error:
         st[_REJ_ERROR] += 1
         return -1
+    if s == a:
+        bs, ns, bd, nd = bufa, na, bufb, nb
+    else:
+        bs, ns, bd, nd = bufb, nb, bufa, na
+    free = st[_RELAXED] >= _FREE
     single = kind[s] == MANIFOLD or kind[s] == BORDER  # one wedge: it maps whole
-    if not single and not _wedges_pair_up(s, ws0, ws1, head, nxt, tri_wedge, tri_alive):
-        st[_REJ_RULE] += 1
-        return -1
+    if not free and not single:
+        for i in range(ns):
+            w = tri_wedge[bs[i]]
+            if w != ws0 and w != ws1:
+                st[_REJ_RULE] += 1  # a wedge of s has no partner across the edge
+                return -1
     st[_TAG] += 1
-    if not _link_condition(s, d, nt, t0, t1, head, nxt, tri_pos, tri_alive, mark, mark2, st[_TAG]):
+    if not _link_condition_in(s, d, nt, t0, t1, bs, ns, bd, nd, tri_pos, mark, mark2, st[_TAG]):
         st[_REJ_LINK] += 1
         return -1
     moves_d = x != pos[d, 0] or y != pos[d, 1] or z != pos[d, 2]
-    if _flips(s, d, x, y, z, pos, head, nxt, tri_pos, tri_alive, ref) or (
-        moves_d and _flips(d, s, x, y, z, pos, head, nxt, tri_pos, tri_alive, ref)
+    if _flips_in(s, d, x, y, z, bs, ns, pos, tri_pos, ref) or (
+        moves_d and _flips_in(d, s, x, y, z, bd, nd, pos, tri_pos, ref)
     ):
         st[_REJ_FLIP] += 1
         return -1
@@ -805,6 +870,10 @@ def _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, vcoun
     m = att.shape[1]
     k_links = link_ids.shape[1]
     npairs = 2 if ws0 != ws1 else 1
+    if ws0 == ws1 and wd0 != wd1:
+        # s is one wedge where d has two (a seam ends at s): s's corners keep their own uv at d
+        npairs = 0
+        ws0 = ws1 = -1
     for p in range(npairs):
         ws = ws0 if p == 0 else ws1
         wd = wd0 if p == 0 else wd1
@@ -822,16 +891,42 @@ def _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, vcoun
     if nt == 2:
         tri_alive[t1] = False
     st[_LIVE] -= nt
-    c = head[s]
-    while c >= 0:
+    kept_wedges = False
+    for i in range(ns):
+        c = bs[i]
         if tri_alive[c // 3]:
             tri_pos[c] = d
-            tri_wedge[c] = wd0 if tri_wedge[c] == ws0 else wd1
-        c = nxt[c]
-    if head[s] >= 0:
-        nxt[tail[d]] = head[s]
-        tail[d] = tail[s]
-        vcount[d] += vcount[s]
+            w = tri_wedge[c]
+            if w == ws0:
+                tri_wedge[c] = wd0
+            elif w == ws1 or not free:
+                tri_wedge[c] = wd1
+            else:  # a corner of another island keeps its uv: the partner of its own island is not at d
+                kept_wedges = True
+    if free:
+        flags[d] |= flags[s]
+        if kept_wedges:
+            kind[d] = COMPLEX  # its wedges are no plain seam any more
+    # d's list anew: its live corners, then those s brought (the dead corners of the edge left out)
+    last = -1
+    count = 0
+    for side in range(2):
+        buf, nbuf = (bd, nd) if side == 0 else (bs, ns)
+        for i in range(nbuf):
+            c = buf[i]
+            if tri_alive[c // 3]:
+                if last < 0:
+                    head[d] = c
+                else:
+                    nxt[last] = c
+                last = c
+                count += 1
+    if last < 0:
+        head[d] = -1
+    else:
+        nxt[last] = -1
+    tail[d] = last
+    vcount[d] = count
     head[s] = -1
     tail[s] = -1
     vcount[s] = 0
@@ -845,18 +940,20 @@ def _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, vcoun
     st[_DONE] += 1
     st[_SINCE] += 1
     sf[0] = max(sf[0], error)
-    _prune(d, head, tail, nxt, vcount, tri_alive)
     return d
 
 
 @kernel
-def run_collapses(pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, tail, nxt, tri_pos, tri_wedge,
+def run_collapses(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, tail, nxt, tri_pos, tri_wedge,
                   tri_alive, ref, stamp, mark, mark2, st, sf, hkey, hid, ea, eb, esa, esb, link_ids, link_w,
                   target, max_error, chunk):  # fmt: skip
     """Heap strategy: pop collapses cheapest first, perform the valid ones, re-rank around each result."""
     acc = np.zeros(9)
     new_ids = np.zeros(max(link_ids.shape[1], 1), dtype=link_ids.dtype)
     new_w = np.zeros(max(link_ids.shape[1], 1))
+    bufa = np.empty(_SCRATCH, dtype=np.int32)
+    bufb = np.empty(_SCRATCH, dtype=np.int32)
+    scratch = (acc, new_ids, new_w, bufa, bufb)
     done = 0
     while st[_LIVE] > target:
         if done >= chunk:
@@ -875,9 +972,9 @@ def run_collapses(pos, q, aq, att, scale, use_attr, normalize, kind, vcount, hea
         b = eb[e]
         if stamp[a] != esa[e] or stamp[b] != esb[e]:
             continue  # an end moved since this entry was made
-        d = _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, tail, nxt, tri_pos,
-                          tri_wedge, tri_alive, ref, stamp, mark, mark2, st, sf, link_ids, link_w, max_error, acc,
-                          new_ids, new_w)  # fmt: skip
+        d = _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, tail, nxt, tri_pos,
+                          tri_wedge, tri_alive, ref, stamp, mark, mark2, st, sf, link_ids, link_w, max_error,
+                          scratch)  # fmt: skip
         if d < 0:
             continue
         done += 1
@@ -895,8 +992,8 @@ def run_collapses(pos, q, aq, att, scale, use_attr, normalize, kind, vcount, hea
                     if not use_attr and (kind[d] == MANIFOLD or kind[v] == MANIFOLD):
                         cost = rank_cost(d, v, pos, q, kind, normalize)
                     else:
-                        r2 = evaluate_edge(d, v, pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head,
-                                           nxt, tri_pos, tri_wedge, tri_alive, acc, False, st[_RELAXED] != 0)  # fmt: skip
+                        r2 = evaluate_edge(d, v, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head,
+                                           nxt, tri_pos, tri_wedge, tri_alive, acc, False, st[_RELAXED], -1, -1, -1)  # fmt: skip
                         if not r2[0]:
                             continue
                         cost = r2[1]
@@ -927,7 +1024,7 @@ def sort_candidates(hkey, n):
 
 
 @kernel
-def run_pass(pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, tail, nxt, tri_pos, tri_wedge,
+def run_pass(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, tail, nxt, tri_pos, tri_wedge,
              tri_alive, ref, stamp, mark, mark2, st, sf, hkey, ea, eb, esa, esb, order, link_ids, link_w,
              target, max_error, goal, start, chunk):  # fmt: skip
     """Sorted-pass strategy: perform ranked collapses in cost order, each vertex at most once per pass.
@@ -938,6 +1035,9 @@ def run_pass(pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, ta
     acc = np.zeros(9)
     new_ids = np.zeros(max(link_ids.shape[1], 1), dtype=link_ids.dtype)
     new_w = np.zeros(max(link_ids.shape[1], 1))
+    bufa = np.empty(_SCRATCH, dtype=np.int32)
+    bufb = np.empty(_SCRATCH, dtype=np.int32)
+    scratch = (acc, new_ids, new_w, bufa, bufb)
     n = order.shape[0]
     edge_goal = goal // 2  # most collapses remove two triangles
     error_goal = 1.5 * hkey[order[edge_goal]] if edge_goal < n else np.inf
@@ -956,9 +1056,9 @@ def run_pass(pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, ta
         if stamp[a] != esa[e] or stamp[b] != esb[e]:
             continue  # an end already moved in this pass
         before = st[_LIVE]
-        d = _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, vcount, head, tail, nxt, tri_pos,
-                          tri_wedge, tri_alive, ref, stamp, mark, mark2, st, sf, link_ids, link_w, max_error, acc,
-                          new_ids, new_w)  # fmt: skip
+        d = _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, tail, nxt, tri_pos,
+                          tri_wedge, tri_alive, ref, stamp, mark, mark2, st, sf, link_ids, link_w, max_error,
+                          scratch)  # fmt: skip
         if d >= 0:
             removed += before - st[_LIVE]
             done += 1
@@ -992,9 +1092,13 @@ def simplify_mesh(
     are carried and interpolated but weigh 0 by default (hard edges are seams already; even 0.001 made
     the bunny's Hausdorff distance 50% worse). When only the ends and crossings of seams (COMPLEX vertices)
     block the target, `relax_seams` lets them move onto a neighbour whose wedges take theirs (each corner
-    keeps a uv of its own island; the seam's course changes); info["seams_relaxed_at"] says when.
+    keeps a uv of its own island; the seam's course changes); if that is not enough, any vertex may then
+    leave its seam or cross uv islands (a corner takes the uv of the surviving corner of its own island, or
+    keeps its own), and last cross material borders. info["seams_relaxed_at"] says when relaxing began.
     `seed` is accepted for symmetry with the other methods; the order is deterministic without it.
-    Returns the new mesh and an info dict: reason, triangles, error (estimate, model units), timings.
+    Returns the new mesh and an info dict: reason, triangles, error (estimate, model units), timings,
+    relaxed ((level, triangles) per relaxation) and source_triangles (per output triangle, the input triangle
+    it descends from: its orientation never turns by 90 degrees or more against that one's).
     """
     del seed  # cost ties are broken by index, so every run is the same
     if strategy not in ("passes", "heap"):
@@ -1003,9 +1107,17 @@ def simplify_mesh(
     if progress:
         progress(0.0)
 
+    timings: dict[str, float] = {}
+    lap_start = [started]
+
+    def lap(name: str) -> None:
+        now = time.perf_counter()
+        timings[name] = timings.get(name, 0.0) + now - lap_start[0]
+        lap_start[0] = now
+
     # weld: wedges (distinct corners per material) and position vertices
     setup = _weld(mesh)
-    tri_pos, tri_wedge, wedge_vertex, wedge_position, positions, tri_source = setup
+    tri_pos, tri_wedge, wedge_vertex, positions, tri_source = setup
     triangles_in = len(tri_source)
     lo = positions.min(axis=0) if len(positions) else np.zeros(3)
     extent = float(np.max(np.ptp(positions, axis=0))) if len(positions) else 0.0
@@ -1018,11 +1130,14 @@ def simplify_mesh(
     scale = np.array([math.sqrt(max(weights[name], 0.0)) for name in channels], dtype=np.float64)
     use_attr = bool(np.any(scale > 0.0))
     links_ids, links_w = _links(mesh, wedge_vertex)
+    lap("weld")
 
     # classify vertices on the welded topology
     tri_alive = np.ones(triangles_in, dtype=np.bool_)
     head, tail, nxt, vcount = build_corner_lists(tri_pos, len(pos))
     kind, open_edge = classify_vertices(tri_pos, tri_wedge, head, nxt, vcount, len(pos))
+    flags = _vertex_flags(tri_pos, open_edge, mesh.material_ids[tri_source], len(pos))
+    lap("classify")
 
     # quadrics, and each triangle's input orientation for the flip guard
     p3 = pos[tri_pos.reshape(-1, 3)]
@@ -1033,6 +1148,7 @@ def simplify_mesh(
     aq = np.zeros((len(att) if use_attr else 1, AQ0 + 4 * att.shape[1]))
     if use_attr:
         fill_attribute_quadrics(pos, tri_pos, tri_wedge, tri_alive, att, scale, aq)
+    lap("quadrics")
 
     # rank and collapse
     n = len(pos)
@@ -1056,7 +1172,7 @@ def simplify_mesh(
     setup_time = time.perf_counter() - started
 
     def rank(heapify: bool) -> None:
-        rank_edges(pos, q, aq, att, scale, use_attr, normalize_cost, kind, vcount, head, tail, nxt, tri_pos,
+        rank_edges(pos, q, aq, att, scale, use_attr, normalize_cost, kind, flags, vcount, head, tail, nxt, tri_pos,
                    tri_wedge, tri_alive, stamp, mark, st, hkey, hid, ea, eb, esa, esb, heapify)  # fmt: skip
         st[_SINCE] = 0
 
@@ -1079,15 +1195,35 @@ def simplify_mesh(
             st[slot] = 0
 
     def relax() -> bool:
-        """Allow COMPLEX vertices to move, once, when nothing else can; False if that changes nothing."""
-        if not relax_seams or st[_RELAXED] or not np.any((kind == COMPLEX) & (head >= 0)):
+        """Loosen the vertex rules one level when nothing else can move; False when none is left.
+
+        1: seam ends and crossings (COMPLEX) move onto a neighbour whose wedges take theirs;
+        2: any vertex off its seam, across uv islands (corners keep a uv of their own island);
+        3: across material borders too. Open borders, non-manifold spots and the guards never relax.
+        """
+        if not relax_seams:
             return False
-        st[_RELAXED] = 1
+        live = head >= 0
+        level = int(st[_RELAXED])
+        while level < _FREE_MATERIALS:
+            level += 1
+            if level == _COMPLEX_FREE and not np.any((kind == COMPLEX) & live):
+                continue
+            if level == _FREE_MATERIALS and not np.any((flags & _MATERIAL_BORDER != 0) & live):
+                continue
+            break
+        else:
+            return False
+        st[_RELAXED] = level
         info_relaxed.append(int(st[_LIVE]))
-        log.info("stuck at %d triangles on uv seams and material borders: relaxing them", st[_LIVE])
+        levels.append((level, int(st[_LIVE])))
+        log.info(
+            "stuck at %d triangles on uv seams and material borders: relaxing to level %d", st[_LIVE], level
+        )
         return True
 
     info_relaxed: list[int] = []
+    levels: list[tuple[int, int]] = []
     full_rank = False
     reason = "target reached"
     passes = 0
@@ -1096,7 +1232,7 @@ def simplify_mesh(
         rounds = 0
         while True:
             report()
-            status = run_collapses(pos, q, aq, att, scale, use_attr, normalize_cost, kind, vcount, head, tail, nxt,
+            status = run_collapses(pos, q, aq, att, scale, use_attr, normalize_cost, kind, flags, vcount, head, tail, nxt,
                                    tri_pos, tri_wedge, tri_alive, ref, stamp, mark, mark2, st, sf, hkey, hid, ea, eb,
                                    esa, esb, links_ids, links_w, target, max_error, chunk)  # fmt: skip
             if status == _TARGET:
@@ -1108,7 +1244,7 @@ def simplify_mesh(
                 if (st[_SINCE] == 0 or rounds > 50) and relax():
                     rounds = 0  # stuck on seams: let their ends and crossings move too
                 elif st[_SINCE] == 0 or rounds > 50:
-                    reason = _why_stuck(st, max_error_abs is not None)
+                    reason = _why_stuck(st, max_error_abs is not None, _parts(tri_pos, tri_alive, len(pos)))
                     break  # a full round of every remaining edge collapsed nothing
                 tally()
                 rank(True)  # collapses that were blocked may be allowed now that their neighbours moved
@@ -1116,20 +1252,24 @@ def simplify_mesh(
         while st[_LIVE] > target:
             report()
             tally()
+            lap("collapse")
             if passes == 0 or full_rank:
                 rank(False)
                 ranked = stamp.copy()
                 full_rank = False
+                lap("rank")
             else:
-                rerank_edges(pos, q, aq, att, scale, use_attr, normalize_cost, kind, vcount, head, tail, nxt, tri_pos,
+                rerank_edges(pos, q, aq, att, scale, use_attr, normalize_cost, kind, flags, vcount, head, tail, nxt, tri_pos,
                              tri_wedge, tri_alive, stamp, ranked, mark, st, hkey, hid, ea, eb, esa, esb)  # fmt: skip
+                lap("rerank")
             passes += 1
             order = sort_candidates(hkey, int(st[_HSIZE]))
+            lap("sort")
             goal = int(st[_LIVE]) - target
             st[_PASS_REMOVED] = 0
             start = 0
             while start < len(order):
-                start, removed = run_pass(pos, q, aq, att, scale, use_attr, normalize_cost, kind, vcount, head, tail,
+                start, removed = run_pass(pos, q, aq, att, scale, use_attr, normalize_cost, kind, flags, vcount, head, tail,
                                           nxt, tri_pos, tri_wedge, tri_alive, ref, stamp, mark, mark2, st, sf, hkey,
                                           ea, eb, esa, esb, order, links_ids, links_w, target, max_error, goal,
                                           start, chunk)  # fmt: skip
@@ -1142,14 +1282,16 @@ def simplify_mesh(
             if st[_PASS_REMOVED] == 0:
                 st[_REJ_RULE] = 0
                 rank(False)  # counts every edge the vertex kinds rule out, for the reason
-                reason = _why_stuck(st, max_error_abs is not None)
+                reason = _why_stuck(st, max_error_abs is not None, _parts(tri_pos, tri_alive, len(pos)))
                 break  # a pass over every remaining edge collapsed nothing
     if cancel is not None and cancel.is_set():
         raise Cancelled("simplification cancelled")
     tally()
+    lap("collapse")
 
-    out = _compact(mesh, pos * extent + lo, tri_wedge, tri_alive, tri_source, wedge_position, wedge_vertex, att,
+    out, source = _compact(mesh, pos * extent + lo, tri_pos, tri_wedge, tri_alive, tri_source, wedge_vertex, att,
                    channels, links_ids, links_w)  # fmt: skip
+    lap("compact")
     elapsed = time.perf_counter() - started
     if reason != "target reached":
         log.warning(
@@ -1163,9 +1305,12 @@ def simplify_mesh(
         "collapses": int(st[_DONE]),
         "passes": passes,
         "seams_relaxed_at": info_relaxed[0] if info_relaxed else None,
+        "relaxed": levels,
+        "source_triangles": source,
         "rejected": rejected,
         "seconds": elapsed,
         "setup_seconds": setup_time,
+        "timings": timings,
         "locked_vertices": int(np.count_nonzero((kind == LOCKED) & (head >= 0))),
         "complex_vertices": int(np.count_nonzero((kind == COMPLEX) & (head >= 0))),
     }
@@ -1174,9 +1319,42 @@ def simplify_mesh(
     return out, info
 
 
-def _why_stuck(st: np.ndarray, error_limited: bool) -> str:
+@kernel
+def _parts(tri_pos, tri_alive, n):
+    """How many connected pieces the live triangles form (union-find over their position vertices)."""
+    parent = np.arange(n)
+    for t in range(tri_alive.shape[0]):
+        if not tri_alive[t]:
+            continue
+        for k in range(1, 3):
+            a = tri_pos[3 * t]
+            b = tri_pos[3 * t + k]
+            while parent[a] != a:
+                parent[a] = parent[parent[a]]
+                a = parent[a]
+            while parent[b] != b:
+                parent[b] = parent[parent[b]]
+                b = parent[b]
+            if a != b:
+                parent[max(a, b)] = min(a, b)
+    roots = np.zeros(n, dtype=np.bool_)
+    for t in range(tri_alive.shape[0]):
+        if tri_alive[t]:
+            a = tri_pos[3 * t]
+            while parent[a] != a:
+                a = parent[a]
+            roots[a] = True
+    return int(roots.sum())
+
+
+def _why_stuck(st: np.ndarray, error_limited: bool, parts: int) -> str:
     if error_limited and st[_REJ_ERROR] > 0:
         return "max error reached"
+    if parts > 1 and st[_LIVE] <= 4 * parts:
+        return (
+            f"no collapse possible: the model is {parts} separate parts and each keeps the few triangles"
+            " that its shape needs (a closed part at least 4)"
+        )
     blocked = {
         "it would flip a triangle": st[_REJ_FLIP],
         "the link condition forbids it (the mesh would pinch or close up)": st[_REJ_LINK],
@@ -1209,22 +1387,149 @@ def _weld(mesh: Mesh):
         wedge_vertex = _first_rows(vertex_group)
     wedge_position, _ = weld_rows(mesh.positions[wedge_vertex])
     positions = mesh.positions[wedge_vertex][_first_rows(wedge_position)]
-    tri_pos = wedge_position[corner_wedge].reshape(-1, 3)
-    keep = (
-        (tri_pos[:, 0] != tri_pos[:, 1]) & (tri_pos[:, 1] != tri_pos[:, 2]) & (tri_pos[:, 0] != tri_pos[:, 2])
-    )
-    tri_source = np.flatnonzero(keep)
-    tri_pos = np.ascontiguousarray(tri_pos[keep].reshape(-1), dtype=np.int32)
-    tri_wedge = np.ascontiguousarray(corner_wedge.reshape(-1, 3)[keep].reshape(-1), dtype=np.int32)
-    return tri_pos, tri_wedge, wedge_vertex, wedge_position, positions, tri_source
+    tri_pos, tri_wedge, tri_source = _nonzero_triangles(positions, wedge_position, corner_wedge)
+    # number vertices along a space-filling curve and triangles and wedges after them: the collapse loop
+    # walks neighbourhoods, and input files often list vertices in no spatial order at all (a subdivided
+    # mesh's new vertices come after all the old ones), which made nearly every step a cache miss
+    order = np.argsort(_morton_codes(positions), kind="stable")
+    positions = np.ascontiguousarray(positions[order])
+    renumber = np.empty(len(order), dtype=np.int32)
+    renumber[order] = np.arange(len(order), dtype=np.int32)
+    tri_pos, tri_wedge, tri_source, wedge_order = _reorder_triangles(renumber, tri_pos, tri_wedge, tri_source,
+                                                                     len(positions), len(wedge_vertex))  # fmt: skip
+    return tri_pos, tri_wedge, wedge_vertex[wedge_order], positions, tri_source
+
+
+@kernel
+def _morton_codes(positions):
+    n = positions.shape[0]
+    codes = np.zeros(n, dtype=np.uint64)
+    if n == 0:
+        return codes
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for k in range(3):
+        lo[k] = positions[:, k].min()
+        hi[k] = positions[:, k].max()
+    size = max(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2])
+    step = size / 2097151.0 if size > 0.0 else 1.0
+    for i in range(n):
+        code = np.uint64(0)
+        for k in range(3):
+            cell = np.uint64(min(max((positions[i, k] - lo[k]) / step, 0.0), 2097151.0))
+            for bit in range(21):
+                code |= ((cell >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + k)
+        codes[i] = code
+    return codes
+
+
+@kernel
+def _reorder_triangles(renumber, tri_pos, tri_wedge, tri_source, n, wedge_count):
+    """Triangles by their first vertex in the new numbering (a counting sort), wedges by first use."""
+    m = tri_source.shape[0]
+    count = np.zeros(n + 1, dtype=np.int64)
+    for t in range(m):
+        v = min(renumber[tri_pos[3 * t]], renumber[tri_pos[3 * t + 1]], renumber[tri_pos[3 * t + 2]])
+        count[v + 1] += 1
+    for v in range(n):
+        count[v + 1] += count[v]
+    new_pos = np.empty_like(tri_pos)
+    new_wedge = np.empty_like(tri_wedge)
+    new_source = np.empty_like(tri_source)
+    for t in range(m):
+        v = min(renumber[tri_pos[3 * t]], renumber[tri_pos[3 * t + 1]], renumber[tri_pos[3 * t + 2]])
+        slot = count[v]
+        count[v] += 1
+        for k in range(3):
+            new_pos[3 * slot + k] = renumber[tri_pos[3 * t + k]]
+            new_wedge[3 * slot + k] = tri_wedge[3 * t + k]
+        new_source[slot] = tri_source[t]
+    wedge_new = np.full(wedge_count, -1, dtype=np.int32)
+    wedge_order = np.empty(wedge_count, dtype=np.int64)
+    used = 0
+    for c in range(new_wedge.shape[0]):
+        w = new_wedge[c]
+        if wedge_new[w] < 0:
+            wedge_new[w] = used
+            wedge_order[used] = w
+            used += 1
+        new_wedge[c] = wedge_new[w]
+    for w in range(wedge_count):  # wedges no triangle uses stay, after the others
+        if wedge_new[w] < 0:
+            wedge_new[w] = used
+            wedge_order[used] = w
+            used += 1
+    return new_pos, new_wedge, new_source, wedge_order
+
+
+@kernel
+def _nonzero_triangles(positions, wedge_position, corner_wedge):
+    """Corner position and wedge arrays of the triangles with nonzero area, and their input indices.
+
+    Zero-area triangles (repeated or collinear corners) go now: left in, they would count toward the
+    target and then vanish from the output, which would end below it.
+    """
+    m = corner_wedge.shape[0] // 3
+    tri_pos = np.empty(3 * m, dtype=np.int32)
+    tri_wedge = np.empty(3 * m, dtype=np.int32)
+    source = np.empty(m, dtype=np.int64)
+    kept = 0
+    for t in range(m):
+        w0, w1, w2 = corner_wedge[3 * t], corner_wedge[3 * t + 1], corner_wedge[3 * t + 2]
+        i0, i1, i2 = wedge_position[w0], wedge_position[w1], wedge_position[w2]
+        ex, ey, ez = (
+            positions[i1, 0] - positions[i0, 0],
+            positions[i1, 1] - positions[i0, 1],
+            positions[i1, 2] - positions[i0, 2],
+        )
+        fx, fy, fz = (
+            positions[i2, 0] - positions[i0, 0],
+            positions[i2, 1] - positions[i0, 1],
+            positions[i2, 2] - positions[i0, 2],
+        )
+        if ey * fz - ez * fy == 0.0 and ez * fx - ex * fz == 0.0 and ex * fy - ey * fx == 0.0:
+            continue
+        tri_pos[3 * kept], tri_pos[3 * kept + 1], tri_pos[3 * kept + 2] = i0, i1, i2
+        tri_wedge[3 * kept], tri_wedge[3 * kept + 1], tri_wedge[3 * kept + 2] = w0, w1, w2
+        source[kept] = t
+        kept += 1
+    return tri_pos[: 3 * kept].copy(), tri_wedge[: 3 * kept].copy(), source[:kept].copy()
+
+
+@kernel
+def _vertex_flags_kernel(tri_pos, open_edge, materials, n):
+    flags = np.zeros(n, dtype=np.int8)
+    first = np.full(n, -1, dtype=np.int64)
+    for c in range(tri_pos.shape[0]):
+        v = tri_pos[c]
+        if open_edge[c] == OPEN_BORDER:
+            flags[v] |= _ON_BORDER
+            flags[tri_pos[3 * (c // 3) + (c % 3 + 1) % 3]] |= _ON_BORDER
+        m = materials[c // 3]
+        if first[v] < 0:
+            first[v] = m
+        elif first[v] != m:
+            flags[v] |= _MATERIAL_BORDER
+    return flags
+
+
+def _vertex_flags(tri_pos: np.ndarray, open_edge: np.ndarray, materials: np.ndarray, n: int) -> np.ndarray:
+    """Per position vertex: _ON_BORDER (an end of an open border edge), _MATERIAL_BORDER (two materials meet)."""
+    return _vertex_flags_kernel(tri_pos, open_edge, np.ascontiguousarray(materials, dtype=np.int64), n)
+
+
+@kernel
+def _first_rows_kernel(group, g):
+    first = np.full(g, group.shape[0], dtype=np.int64)
+    for i in range(group.shape[0] - 1, -1, -1):
+        first[group[i]] = i
+    return first
 
 
 def _first_rows(group: np.ndarray) -> np.ndarray:
     """For groups 0..G-1, the first row of each."""
     g = int(group.max()) + 1 if len(group) else 0
-    first = np.full(g, len(group), dtype=np.int64)
-    np.minimum.at(first, group, np.arange(len(group)))
-    return first
+    return _first_rows_kernel(group, g)
 
 
 def _attributes(mesh: Mesh, wedge_vertex: np.ndarray) -> tuple[np.ndarray, list[str]]:
@@ -1253,19 +1558,26 @@ def _links(mesh: Mesh, wedge_vertex: np.ndarray) -> tuple[np.ndarray, np.ndarray
     )
 
 
-def _compact(mesh, positions, tri_wedge, tri_alive, tri_source, wedge_position, wedge_vertex, att, channels,
-             links_ids, links_w) -> Mesh:  # fmt: skip
-    """The live triangles over the wedges they use, renumbered in order of first use."""
+def _compact(mesh, positions, tri_pos, tri_wedge, tri_alive, tri_source, wedge_vertex, att, channels,
+             links_ids, links_w) -> tuple[Mesh, np.ndarray]:  # fmt: skip
+    """The live triangles over the (wedge, position) pairs they use, renumbered in order of first use,
+    and the input triangle each one descends from.
+
+    Pairs, not wedges: once seams are relaxed a wedge may have moved with its corners to another position.
+    """
     tw = tri_wedge.reshape(-1, 3)[tri_alive]
+    tp = tri_pos.reshape(-1, 3)[tri_alive]
     source = tri_source[tri_alive]
-    p = positions[wedge_position[tw]]
+    p = positions[tp]
     area2 = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     nonzero = np.any(area2 != 0.0, axis=1)  # zero-area triangles carry nothing
-    tw = tw[nonzero]
+    tw = tw[nonzero].reshape(-1).astype(np.int64)
+    tp = tp[nonzero].reshape(-1).astype(np.int64)
     source = source[nonzero]
-    used, inverse = np.unique(tw.reshape(-1), return_inverse=True)
+    _, first, inverse = np.unique(tw * len(positions) + tp, return_index=True, return_inverse=True)
     triangles = inverse.reshape(-1, 3).astype(np.int32)
-    out_pos = positions[wedge_position[used]]
+    used = tw[first]
+    out_pos = positions[tp[first]]
     vertex = wedge_vertex[used]
     uvs = mesh.uvs[vertex].copy()
     normals = mesh.normals[vertex].copy()
@@ -1281,4 +1593,4 @@ def _compact(mesh, positions, tri_wedge, tri_alive, tri_source, wedge_position, 
     if mesh.bone_ids is not None:
         bone_ids = links_ids[used].copy()
         bone_weights = links_w[used].copy()
-    return Mesh(out_pos, normals, uvs, triangles, mesh.material_ids[source], bone_ids, bone_weights)
+    return Mesh(out_pos, normals, uvs, triangles, mesh.material_ids[source], bone_ids, bone_weights), source
