@@ -329,10 +329,6 @@ def reduce(
         f"{Path(src).name}: {before:,} -> {after:,} triangles ({_percent(after / before if before else 0)}), "
         f"{model.mesh.vertex_count:,} -> {reduced.mesh.vertex_count:,} vertices{error}, {elapsed:.2f} s -> {dst}"
     )
-    reason = str(facts.get("reason", ""))
-    expected = reason.startswith("target reached") or (not facts.get("target") and "max error" in reason)
-    if reason and not expected:
-        click.echo(f"stopped early: {reason}", err=True)
 
 
 @main.command()

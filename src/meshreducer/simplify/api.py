@@ -102,6 +102,11 @@ def simplify_with_info(
         **method_options,
     )
     info = dict(info)
+    reason = str(info.get("reason", ""))
+    if reason != "target reached" and not (target == 0 and "max error" in reason):
+        log.warning(
+            "simplification stopped at %d triangles (target %d): %s", new_mesh.triangle_count, target, reason
+        )
     info.setdefault("seconds", time.perf_counter() - started)
     info.setdefault("triangles", new_mesh.triangle_count)
     info["triangles_in"] = mesh.triangle_count

@@ -1293,10 +1293,6 @@ def simplify_mesh(
                    channels, links_ids, links_w)  # fmt: skip
     lap("compact")
     elapsed = time.perf_counter() - started
-    if reason != "target reached":
-        log.warning(
-            "simplification stopped at %d triangles (target %d): %s", out.triangle_count, target, reason
-        )
     info = {
         "reason": reason,
         "triangles": out.triangle_count,
