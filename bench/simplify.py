@@ -57,9 +57,9 @@ def load(path: Path):
 
 
 def welded(positions: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    from meshreducer.simplify.shortest_edge import weld_positions
+    from meshreducer.geometry import weld_rows
 
-    point_of, first = weld_positions(np.ascontiguousarray(positions + 0.0).view(np.uint64))
+    point_of, first = weld_rows(positions)
     return positions[first], point_of[triangles]
 
 

@@ -98,3 +98,20 @@ def test_accepts_the_models_index_types(dtype):
 def test_normalise_rows():
     out = normalise_rows(np.array([[3.0, 0, 4], [0, 0, 0], [np.inf, 0, 0]]))
     np.testing.assert_allclose(out, [[0.6, 0, 0.8], DEFAULT_NORMAL, DEFAULT_NORMAL])
+
+
+def test_weld_rows_groups_equal_rows_in_order_of_first_use():
+    from meshreducer.geometry import weld_rows
+
+    rows = np.array([[1.0, 2.0], [0.0, -0.0], [1.0, 2.0], [-0.0, 0.0], [1.0, 2.5]])
+    group, first = weld_rows(rows)
+    assert group.tolist() == [0, 1, 0, 1, 2]
+    assert first.tolist() == [0, 1, 4]
+    rng = np.random.default_rng(1)
+    many = rng.integers(0, 5, size=(2000, 3)).astype(float)
+    group, first = weld_rows(many)
+    _, expected_inverse = np.unique(many, axis=0, return_inverse=True)
+    # the same partition as np.unique, numbered differently
+    assert len(first) == len(np.unique(many, axis=0))
+    assert (expected_inverse.ravel()[first][group] == expected_inverse.ravel()).all()
+    assert (many[first][group] == many).all()

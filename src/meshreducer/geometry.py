@@ -102,3 +102,55 @@ def normalise_rows(vectors: np.ndarray) -> np.ndarray:
     out = np.array(vectors, dtype=np.float64, order="C").reshape(-1, 3)
     _normalise_rows(out, DEFAULT_NORMAL[0], DEFAULT_NORMAL[1], DEFAULT_NORMAL[2])
     return out
+
+
+@jit
+def _weld_bits(keys):
+    """Group equal rows of an (N, C) int64 array by open-addressing hashing (FNV-1a over the words):
+    (group of each row, first row of each group), groups numbered in order of first appearance."""
+    n, cols = keys.shape
+    size = 1
+    while size < 2 * n + 2:
+        size *= 2
+    table = np.full(size, -1, dtype=np.int32)
+    group = np.empty(n, dtype=np.int32)
+    first = np.empty(n, dtype=np.int64)
+    count = 0
+    for i in range(n):
+        h = np.uint64(14695981039346656037)
+        for j in range(cols):
+            h = (h ^ np.uint64(keys[i, j])) * np.uint64(1099511628211)
+            h ^= h >> np.uint64(29)
+        slot = np.int64(h & np.uint64(size - 1))
+        while True:
+            g = table[slot]
+            if g < 0:
+                table[slot] = count
+                first[count] = i
+                group[i] = count
+                count += 1
+                break
+            r = first[g]
+            same = True
+            for j in range(cols):
+                if keys[r, j] != keys[i, j]:
+                    same = False
+                    break
+            if same:
+                group[i] = g
+                break
+            slot = (slot + 1) & (size - 1)
+    return group, first[:count].copy()
+
+
+def weld_rows(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(group of each row, first row of each group) for the rows of `values` that are exactly equal;
+    groups are numbered in order of first appearance, and -0.0 equals 0.0. Linear time (a hash table),
+    unlike ``np.unique(axis=0)``, which sorts."""
+    values = np.asarray(values, dtype=np.float64)
+    if values.ndim == 1:
+        values = values[:, None]
+    if len(values) == 0:
+        return np.zeros(0, np.int32), np.zeros(0, np.int64)
+    keys = np.ascontiguousarray(values + 0.0).view(np.int64)  # + 0.0 turns -0.0 into 0.0
+    return _weld_bits(keys)

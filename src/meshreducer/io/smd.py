@@ -50,6 +50,7 @@ import numpy as np
 
 from .._jit import jit
 from ..errors import MeshFormatError
+from ..geometry import weld_rows
 from ..model import Animation, Material, Mesh, Model, Skeleton
 from ._atomic import atomic_write
 
@@ -316,45 +317,6 @@ def _line_starts(data: bytes, buf: np.ndarray) -> tuple[np.ndarray, int, bool]:
     if ((buf - np.uint8(14)) < 18).any() or (buf < 9).any():  # bytes 14..31 (wrapping), or 0..8
         bad = int(np.flatnonzero((buf < 32) & ((buf - np.uint8(9)) > 4))[0])  # below 9 wraps around
     return starts, bad, b"/" in data or b"#" in data
-
-
-@jit
-def _weld_rows(key):
-    """(first row of each distinct row, distinct index of every row), distinct rows in order of first
-    appearance; rows are compared bit for bit (callers turn -0.0 into 0.0 first)."""
-    n, m = key.shape
-    size = 1
-    while size < 2 * n:
-        size *= 2
-    table = np.full(size, -1, np.int64)
-    first = np.empty(n, np.int64)
-    inverse = np.empty(n, np.int64)
-    count = 0
-    for r in range(n):
-        h = np.uint64(14695981039346656037)
-        for j in range(m):
-            h = (h ^ np.uint64(key[r, j])) * np.uint64(1099511628211)
-            h ^= h >> np.uint64(29)
-        slot = np.int64(h & np.uint64(size - 1))
-        while True:
-            u = table[slot]
-            if u < 0:
-                table[slot] = count
-                first[count] = r
-                inverse[r] = count
-                count += 1
-                break
-            q = first[u]
-            same = True
-            for j in range(m):
-                if key[q, j] != key[r, j]:
-                    same = False
-                    break
-            if same:
-                inverse[r] = u
-                break
-            slot = (slot + 1) & (size - 1)
-    return first[:count], inverse
 
 
 @jit
@@ -1059,8 +1021,10 @@ def _weld(
     positions: np.ndarray, normals: np.ndarray, uvs: np.ndarray, ids: np.ndarray, ws: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """(first corner of each vertex, vertex of each corner), vertices in order of first use."""
-    key = np.concatenate([positions, normals, uvs, ids.astype(np.float64), ws], axis=1) + 0.0  # -0.0 == 0.0
-    return _weld_rows(np.ascontiguousarray(key).view(np.int64))
+    vertex_of, first = weld_rows(
+        np.concatenate([positions, normals, uvs, ids.astype(np.float64), ws], axis=1)
+    )
+    return first, vertex_of
 
 
 def _texture_finder(folder: Path):

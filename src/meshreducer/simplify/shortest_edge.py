@@ -51,6 +51,7 @@ from numba.extending import intrinsic
 
 from .._jit import jit
 from ..errors import Cancelled, SimplifyError
+from ..geometry import weld_rows
 from ..model import Mesh
 from .weights import blend_links
 
@@ -115,41 +116,6 @@ _EMPTY = 7
 _N_COUNTERS = 10
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)  # splitmix64's increment
-
-
-# ---------------------------------------------------------------------------------------------- welding
-@jit
-def weld_positions(bits):
-    """Point id of each row of `bits` ((N, 3) uint64 views of float64 positions): equal rows, equal ids."""
-    n = bits.shape[0]
-    size = 1
-    while size < 2 * n + 2:
-        size <<= 1
-    mask = size - 1
-    table = np.full(size, -1, dtype=np.int32)  # int32: half the scattered memory of int64
-    point_of = np.empty(n, dtype=np.int32)
-    first = np.empty(n, dtype=np.int64)  # first row of each point
-    n_points = 0
-    for i in range(n):
-        h = bits[i, 0] * np.uint64(0x9E3779B97F4A7C15)
-        h ^= bits[i, 1] * np.uint64(0xC2B2AE3D27D4EB4F) + (h >> np.uint64(29))
-        h ^= bits[i, 2] * np.uint64(0x165667B19E3779F9) + (h >> np.uint64(31))
-        h ^= h >> np.uint64(32)
-        slot = np.int64(h & np.uint64(mask))
-        while True:
-            q = table[slot]
-            if q < 0:
-                table[slot] = n_points
-                first[n_points] = i
-                point_of[i] = n_points
-                n_points += 1
-                break
-            r = first[q]
-            if bits[r, 0] == bits[i, 0] and bits[r, 1] == bits[i, 1] and bits[r, 2] == bits[i, 2]:
-                point_of[i] = q
-                break
-            slot = (slot + 1) & mask
-    return point_of, first[:n_points].copy()
 
 
 # ------------------------------------------------------------------------------------------ primitives
@@ -899,7 +865,7 @@ def simplify_mesh(
     skinned = mesh.bone_ids is not None and mesh.bone_weights is not None
     k_links = mesh.influences if skinned else 0
 
-    point_of, first = weld_positions(np.ascontiguousarray(mesh.positions + 0.0).view(np.uint64))
+    point_of, first = weld_rows(mesh.positions)
     n_points = len(first)
     prec = _aligned_zeros((n_points, 8), np.float64)
     ppos = prec[:, :3]

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import geometry
 from .._jit import jit
 
 # Vertex kinds decide which collapses are allowed (see quadric.collapse_rule); one row each:
@@ -27,56 +28,11 @@ COMPLEX = 4  # a disc whose wedges do not form a plain seam (seam ends and cross
 OPEN_BORDER = 1
 OPEN_SEAM = 2
 
-_EMPTY = np.int64(-1)
-
-
-@jit
-def _hash_rows(keys):
-    """Group identical rows of an (N, C) int64 array: (first-seen group id per row, group count)."""
-    n, cols = keys.shape
-    size = 1
-    while size < 2 * n + 2:
-        size *= 2
-    table = np.full(size, _EMPTY, dtype=np.int64)
-    group = np.empty(n, dtype=np.int32)
-    owner = np.empty(n, dtype=np.int64)  # a representative row of each group
-    count = 0
-    for i in range(n):
-        h = np.uint64(1469598103934665603)
-        for j in range(cols):
-            h = (h ^ np.uint64(keys[i, j])) * np.uint64(1099511628211)
-            h ^= h >> np.uint64(29)
-        slot = np.int64(h & np.uint64(size - 1))
-        while True:
-            g = table[slot]
-            if g < 0:
-                table[slot] = count
-                owner[count] = i
-                group[i] = count
-                count += 1
-                break
-            r = owner[g]
-            same = True
-            for j in range(cols):
-                if keys[r, j] != keys[i, j]:
-                    same = False
-                    break
-            if same:
-                group[i] = g
-                break
-            slot = (slot + 1) & (size - 1)
-    return group, count
-
 
 def weld_rows(values: np.ndarray) -> tuple[np.ndarray, int]:
     """(group of each row, number of groups) for rows of equal values; groups numbered by first use."""
-    values = np.ascontiguousarray(values, dtype=np.float64)
-    if values.ndim == 1:
-        values = values[:, None]
-    if len(values) == 0:
-        return np.zeros(0, np.int32), 0
-    keys = (values + 0.0).view(np.int64)  # + 0.0 turns -0.0 into 0.0 so both weld
-    return _hash_rows(np.ascontiguousarray(keys))
+    group, first = geometry.weld_rows(values)
+    return group, len(first)
 
 
 @jit
