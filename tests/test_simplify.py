@@ -399,6 +399,21 @@ def test_bunny_at_one_percent_has_no_triangle_facing_the_wrong_way(corpus):
     assert np.all(counts <= 2)
 
 
+@pytest.mark.corpus
+def test_sorted_passes_are_as_accurate_as_the_strict_greedy_heap_on_the_bunny(corpus):
+    # a pass that takes most of the remaining collapses at once ranks them by costs gone stale: that made
+    # the bunny's Hausdorff distance 1.13x the heap's before passes were limited to a share of the work
+    import meshreducer
+    from meshreducer.metrics import surface_distance
+
+    model = meshreducer.load(corpus / "bunny" / "bunny.obj")
+    errors = {}
+    for strategy in ("passes", "heap"):
+        out = simplify(model, ratio=0.1, strategy=strategy).mesh
+        errors[strategy] = surface_distance(model.mesh, out, samples=50_000)["hausdorff_rel"]
+    assert errors["passes"] <= 1.05 * errors["heap"], errors
+
+
 def test_vertices_no_triangle_uses_are_dropped():
     sphere = icosphere(3)
     extra = Mesh(

@@ -12,8 +12,8 @@ Based on:
 
 Collapses are ordered by cost in one of two ways (option `strategy`):
 - "passes" (default, meshoptimizer's scheme): rank every edge, radix-sort, perform collapses in cost order,
-  each vertex at most once per pass, until the pass's error goal; the next pass re-evaluates only the
-  edges whose ends changed. Measured on the 900k-triangle bunny to 2%: less than half the heap's time
+  each vertex at most once per pass, until the pass's error goal or its share (PASS_FRACTION) of the
+  triangles still to remove; the next pass re-evaluates only the edges whose ends changed. Measured on the 900k-triangle bunny to 2%: less than half the heap's time
   (3.2 s vs 7.6 s CPU) and a lower Hausdorff distance (0.106% vs 0.129% of the diagonal, RMS equal).
 - "heap": a binary heap with lazy deletion (an entry remembers the stamps of its two vertices and is dropped
   when either changed), re-ranking the edges around each collapse: the strict greedy order.
@@ -67,6 +67,13 @@ AQ0 = 11  # attribute quadric head: M (6, as above), bvec (3), c, W; then per ch
 
 _SCRATCH = 1 << 16  # corners of one vertex that a collapse may gather
 FLIP_COS = 0.25  # a triangle whose normal turns by more than ~75 degrees counts as flipped
+# a sorted pass stops at PASS_BOUND x the cost of its goal-th candidate, and after removing PASS_FRACTION of
+# the triangles still to go (at least PASS_MIN): edges touched in a pass wait for the next one, so a pass
+# that takes most of the work defers cheap fresh edges behind dear stale ones (bunny to 10%: Hausdorff
+# 1.20x -> 0.81x MeshLab's with 0.4; 1.2 as the bound alone helps the bunny but costs the 900k mesh 20%)
+PASS_BOUND = 1.5
+PASS_FRACTION = 0.4
+PASS_MIN = 1000
 REGULARIZE = 1e-4  # pull toward the edge midpoint along directions the quadric leaves free
 
 # relaxation levels (st[_RELAXED]) taken in turn while the target is out of reach
@@ -1003,8 +1010,9 @@ def run_collapses(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcou
 
 
 @kernel
-def sort_candidates(hkey, n):
-    """Candidate indices by rising cost: a stable radix sort on the top 32 bits of the (non-negative) costs."""
+def sort_candidates(hkey, ea, eb, esa, esb, n):
+    """Put the first n candidates in rising cost order, in place: a stable radix sort on the top 32 bits of
+    the (non-negative) costs. The pass then reads its candidates in sequence instead of at random."""
     bits = hkey[:n].view(np.uint64)
     order = np.arange(n, dtype=np.int32)
     tmp = np.empty(n, dtype=np.int32)
@@ -1020,17 +1028,26 @@ def sort_candidates(hkey, n):
             tmp[count[digit]] = e
             count[digit] += 1
         order, tmp = tmp, order
-    return order
+    for ids in (ea, eb, esa, esb):
+        for i in range(n):
+            tmp[i] = ids[order[i]]
+        ids[:n] = tmp
+    keys = np.empty(n)
+    for i in range(n):
+        keys[i] = hkey[order[i]]
+    hkey[:n] = keys
 
 
 @kernel
 def run_pass(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, tail, nxt, tri_pos, tri_wedge,
-             tri_alive, ref, stamp, mark, mark2, st, sf, hkey, ea, eb, esa, esb, order, link_ids, link_w,
-             target, max_error, goal, start, chunk):  # fmt: skip
-    """Sorted-pass strategy: perform ranked collapses in cost order, each vertex at most once per pass.
+             tri_alive, ref, stamp, mark, mark2, st, sf, hkey, ea, eb, esa, esb, n, link_ids, link_w,
+             target, max_error, goal, start, chunk, bound, limit):  # fmt: skip
+    """Sorted-pass strategy: perform the n ranked collapses (sorted by cost) in order, each vertex at most
+    once per pass.
 
-    The pass ends at the target, or once costs pass 1.5 x the cost at which the target would be met had
-    no collapse been skipped (the rest waits for the next pass, ranked with fresh costs).
+    The pass ends at the target, after removing `limit` triangles, or once costs pass `bound` x the cost at
+    which the target would be met had no collapse been skipped (the rest waits for the next pass, ranked
+    with fresh costs).
     """
     acc = np.zeros(9)
     new_ids = np.zeros(max(link_ids.shape[1], 1), dtype=link_ids.dtype)
@@ -1038,22 +1055,22 @@ def run_pass(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, h
     bufa = np.empty(_SCRATCH, dtype=np.int32)
     bufb = np.empty(_SCRATCH, dtype=np.int32)
     scratch = (acc, new_ids, new_w, bufa, bufb)
-    n = order.shape[0]
     edge_goal = goal // 2  # most collapses remove two triangles
-    error_goal = 1.5 * hkey[order[edge_goal]] if edge_goal < n else np.inf
+    error_goal = bound * hkey[edge_goal] if edge_goal < n else np.inf
     removed = 0
     done = 0
     for i in range(start, n):
         if st[_LIVE] <= target:
             return n, removed  # the target is met
+        if st[_PASS_REMOVED] + removed >= limit:
+            return n, removed  # the pass's share: the edges it touched get fresh costs first
         if done >= chunk:
             return i, removed  # back to the driver for progress and cancel; it resumes at i
-        e = order[i]
-        if hkey[e] > error_goal and st[_PASS_REMOVED] + removed > goal // 6:
+        if hkey[i] > error_goal and st[_PASS_REMOVED] + removed > goal // 6:
             return n, removed  # dearer collapses wait for the next pass and its fresh costs
-        a = ea[e]
-        b = eb[e]
-        if stamp[a] != esa[e] or stamp[b] != esb[e]:
+        a = ea[i]
+        b = eb[i]
+        if stamp[a] != esa[i] or stamp[b] != esb[i]:
             continue  # an end already moved in this pass
         before = st[_LIVE]
         d = _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, tail, nxt, tri_pos,
@@ -1263,18 +1280,20 @@ def simplify_mesh(
                              tri_wedge, tri_alive, stamp, ranked, mark, st, hkey, hid, ea, eb, esa, esb)  # fmt: skip
                 lap("rerank")
             passes += 1
-            order = sort_candidates(hkey, int(st[_HSIZE]))
+            ranked_count = int(st[_HSIZE])
+            sort_candidates(hkey, ea, eb, esa, esb, ranked_count)
             lap("sort")
             goal = int(st[_LIVE]) - target
+            limit = max(int(goal * PASS_FRACTION), PASS_MIN)
             st[_PASS_REMOVED] = 0
             start = 0
-            while start < len(order):
+            while start < ranked_count:
                 start, removed = run_pass(pos, q, aq, att, scale, use_attr, normalize_cost, kind, flags, vcount, head, tail,
                                           nxt, tri_pos, tri_wedge, tri_alive, ref, stamp, mark, mark2, st, sf, hkey,
-                                          ea, eb, esa, esb, order, links_ids, links_w, target, max_error, goal,
-                                          start, chunk)  # fmt: skip
+                                          ea, eb, esa, esb, ranked_count, links_ids, links_w, target, max_error, goal,
+                                          start, chunk, PASS_BOUND, limit)  # fmt: skip
                 st[_PASS_REMOVED] += removed
-                if start < len(order):
+                if start < ranked_count:
                     report()
             if st[_PASS_REMOVED] == 0 and relax():
                 full_rank = True  # stuck on seams: let their ends and crossings move too, ranked afresh
