@@ -50,8 +50,8 @@ from .topology import (
     SEAM,
     build_corner_lists,
     classify_vertices,
-    weld_rows,
 )
+from .wedges import compact_mesh, wedge_attributes, wedge_links, weld_mesh
 from .weights import blend_links
 
 log = logging.getLogger(__name__)
@@ -1133,7 +1133,7 @@ def simplify_mesh(
         lap_start[0] = now
 
     # weld: wedges (distinct corners per material) and position vertices
-    setup = _weld(mesh)
+    setup = weld_mesh(mesh)
     tri_pos, tri_wedge, wedge_vertex, positions, tri_source = setup
     triangles_in = len(tri_source)
     lo = positions.min(axis=0) if len(positions) else np.zeros(3)
@@ -1142,11 +1142,11 @@ def simplify_mesh(
     pos = (positions - lo) / extent  # unit extent: the regularisation and thresholds are scale-free
 
     # attributes carried by wedges: uv and normal channels that vary; their cost weights
-    att, channels = _attributes(mesh, wedge_vertex)
+    att, channels = wedge_attributes(mesh, wedge_vertex)
     weights = {"uv": uv_weight, "normal": normal_weight}
     scale = np.array([math.sqrt(max(weights[name], 0.0)) for name in channels], dtype=np.float64)
     use_attr = bool(np.any(scale > 0.0))
-    links_ids, links_w = _links(mesh, wedge_vertex)
+    links_ids, links_w = wedge_links(mesh, wedge_vertex)
     lap("weld")
 
     # classify vertices on the welded topology
@@ -1308,7 +1308,7 @@ def simplify_mesh(
     tally()
     lap("collapse")
 
-    out, source = _compact(mesh, pos * extent + lo, tri_pos, tri_wedge, tri_alive, tri_source, wedge_vertex, att,
+    out, source = compact_mesh(mesh, pos * extent + lo, tri_pos, tri_wedge, tri_alive, tri_source, wedge_vertex, att,
                    channels, links_ids, links_w)  # fmt: skip
     lap("compact")
     elapsed = time.perf_counter() - started
@@ -1382,135 +1382,6 @@ def _why_stuck(st: np.ndarray, error_limited: bool, parts: int) -> str:
     return f"no collapse possible: every remaining edge is blocked, mostly because {worst}"
 
 
-def _weld(mesh: Mesh):
-    """Wedges (one per distinct vertex and material), position vertices, and the triangles kept."""
-    tris = mesh.triangles
-    nv = mesh.vertex_count
-    columns = [mesh.positions, mesh.normals, mesh.uvs]
-    if mesh.bone_ids is not None:
-        columns += [mesh.bone_ids.astype(np.float64), mesh.bone_weights]
-    vertex_group, _ = weld_rows(np.hstack(columns) if nv else np.zeros((0, 8)))
-    corner_group = vertex_group[tris].reshape(-1)
-    mats = mesh.material_ids
-    if len(mats) and mats.min() != mats.max():
-        key = np.stack([corner_group.astype(np.float64), np.repeat(mats, 3).astype(np.float64)], axis=1)
-        corner_wedge, wedge_count = weld_rows(key)
-        wedge_vertex = np.empty(wedge_count, dtype=np.int64)
-        wedge_vertex[corner_wedge] = tris.reshape(-1)
-    else:  # one material: a wedge is a vertex group (groups no triangle uses just stay idle)
-        corner_wedge = corner_group
-        wedge_vertex = _first_rows(vertex_group)
-    wedge_position, _ = weld_rows(mesh.positions[wedge_vertex])
-    positions = mesh.positions[wedge_vertex][_first_rows(wedge_position)]
-    tri_pos, tri_wedge, tri_source = _nonzero_triangles(positions, wedge_position, corner_wedge)
-    # number vertices along a space-filling curve and triangles and wedges after them: the collapse loop
-    # walks neighbourhoods, and input files often list vertices in no spatial order at all (a subdivided
-    # mesh's new vertices come after all the old ones), which made nearly every step a cache miss
-    order = np.argsort(_morton_codes(positions), kind="stable")
-    positions = np.ascontiguousarray(positions[order])
-    renumber = np.empty(len(order), dtype=np.int32)
-    renumber[order] = np.arange(len(order), dtype=np.int32)
-    tri_pos, tri_wedge, tri_source, wedge_order = _reorder_triangles(renumber, tri_pos, tri_wedge, tri_source,
-                                                                     len(positions), len(wedge_vertex))  # fmt: skip
-    return tri_pos, tri_wedge, wedge_vertex[wedge_order], positions, tri_source
-
-
-@kernel
-def _morton_codes(positions):
-    n = positions.shape[0]
-    codes = np.zeros(n, dtype=np.uint64)
-    if n == 0:
-        return codes
-    lo = np.empty(3)
-    hi = np.empty(3)
-    for k in range(3):
-        lo[k] = positions[:, k].min()
-        hi[k] = positions[:, k].max()
-    size = max(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2])
-    step = size / 2097151.0 if size > 0.0 else 1.0
-    for i in range(n):
-        code = np.uint64(0)
-        for k in range(3):
-            cell = np.uint64(min(max((positions[i, k] - lo[k]) / step, 0.0), 2097151.0))
-            for bit in range(21):
-                code |= ((cell >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + k)
-        codes[i] = code
-    return codes
-
-
-@kernel
-def _reorder_triangles(renumber, tri_pos, tri_wedge, tri_source, n, wedge_count):
-    """Triangles by their first vertex in the new numbering (a counting sort), wedges by first use."""
-    m = tri_source.shape[0]
-    count = np.zeros(n + 1, dtype=np.int64)
-    for t in range(m):
-        v = min(renumber[tri_pos[3 * t]], renumber[tri_pos[3 * t + 1]], renumber[tri_pos[3 * t + 2]])
-        count[v + 1] += 1
-    for v in range(n):
-        count[v + 1] += count[v]
-    new_pos = np.empty_like(tri_pos)
-    new_wedge = np.empty_like(tri_wedge)
-    new_source = np.empty_like(tri_source)
-    for t in range(m):
-        v = min(renumber[tri_pos[3 * t]], renumber[tri_pos[3 * t + 1]], renumber[tri_pos[3 * t + 2]])
-        slot = count[v]
-        count[v] += 1
-        for k in range(3):
-            new_pos[3 * slot + k] = renumber[tri_pos[3 * t + k]]
-            new_wedge[3 * slot + k] = tri_wedge[3 * t + k]
-        new_source[slot] = tri_source[t]
-    wedge_new = np.full(wedge_count, -1, dtype=np.int32)
-    wedge_order = np.empty(wedge_count, dtype=np.int64)
-    used = 0
-    for c in range(new_wedge.shape[0]):
-        w = new_wedge[c]
-        if wedge_new[w] < 0:
-            wedge_new[w] = used
-            wedge_order[used] = w
-            used += 1
-        new_wedge[c] = wedge_new[w]
-    for w in range(wedge_count):  # wedges no triangle uses stay, after the others
-        if wedge_new[w] < 0:
-            wedge_new[w] = used
-            wedge_order[used] = w
-            used += 1
-    return new_pos, new_wedge, new_source, wedge_order
-
-
-@kernel
-def _nonzero_triangles(positions, wedge_position, corner_wedge):
-    """Corner position and wedge arrays of the triangles with nonzero area, and their input indices.
-
-    Zero-area triangles (repeated or collinear corners) go now: left in, they would count toward the
-    target and then vanish from the output, which would end below it.
-    """
-    m = corner_wedge.shape[0] // 3
-    tri_pos = np.empty(3 * m, dtype=np.int32)
-    tri_wedge = np.empty(3 * m, dtype=np.int32)
-    source = np.empty(m, dtype=np.int64)
-    kept = 0
-    for t in range(m):
-        w0, w1, w2 = corner_wedge[3 * t], corner_wedge[3 * t + 1], corner_wedge[3 * t + 2]
-        i0, i1, i2 = wedge_position[w0], wedge_position[w1], wedge_position[w2]
-        ex, ey, ez = (
-            positions[i1, 0] - positions[i0, 0],
-            positions[i1, 1] - positions[i0, 1],
-            positions[i1, 2] - positions[i0, 2],
-        )
-        fx, fy, fz = (
-            positions[i2, 0] - positions[i0, 0],
-            positions[i2, 1] - positions[i0, 1],
-            positions[i2, 2] - positions[i0, 2],
-        )
-        if ey * fz - ez * fy == 0.0 and ez * fx - ex * fz == 0.0 and ex * fy - ey * fx == 0.0:
-            continue
-        tri_pos[3 * kept], tri_pos[3 * kept + 1], tri_pos[3 * kept + 2] = i0, i1, i2
-        tri_wedge[3 * kept], tri_wedge[3 * kept + 1], tri_wedge[3 * kept + 2] = w0, w1, w2
-        source[kept] = t
-        kept += 1
-    return tri_pos[: 3 * kept].copy(), tri_wedge[: 3 * kept].copy(), source[:kept].copy()
-
-
 @kernel
 def _vertex_flags_kernel(tri_pos, open_edge, materials, n):
     flags = np.zeros(n, dtype=np.int8)
@@ -1531,81 +1402,3 @@ def _vertex_flags_kernel(tri_pos, open_edge, materials, n):
 def _vertex_flags(tri_pos: np.ndarray, open_edge: np.ndarray, materials: np.ndarray, n: int) -> np.ndarray:
     """Per position vertex: _ON_BORDER (an end of an open border edge), _MATERIAL_BORDER (two materials meet)."""
     return _vertex_flags_kernel(tri_pos, open_edge, np.ascontiguousarray(materials, dtype=np.int64), n)
-
-
-@kernel
-def _first_rows_kernel(group, g):
-    first = np.full(g, group.shape[0], dtype=np.int64)
-    for i in range(group.shape[0] - 1, -1, -1):
-        first[group[i]] = i
-    return first
-
-
-def _first_rows(group: np.ndarray) -> np.ndarray:
-    """For groups 0..G-1, the first row of each."""
-    g = int(group.max()) + 1 if len(group) else 0
-    return _first_rows_kernel(group, g)
-
-
-def _attributes(mesh: Mesh, wedge_vertex: np.ndarray) -> tuple[np.ndarray, list[str]]:
-    """Per-wedge attribute channels worth carrying: uv (2) and normal (3), each only when it varies."""
-    blocks = []
-    channels: list[str] = []
-    uv = mesh.uvs[wedge_vertex]
-    if len(uv) and np.ptp(uv, axis=0).max() > 0.0:
-        blocks.append(uv)
-        channels += ["uv", "uv"]
-    normals = mesh.normals[wedge_vertex]
-    if len(normals) and np.ptp(normals, axis=0).max() > 0.0:
-        blocks.append(normals)
-        channels += ["normal"] * 3
-    if not blocks:
-        return np.zeros((len(wedge_vertex), 0)), channels
-    return np.ascontiguousarray(np.hstack(blocks)), channels
-
-
-def _links(mesh: Mesh, wedge_vertex: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    if mesh.bone_ids is None:
-        return np.zeros((len(wedge_vertex), 0), dtype=np.int32), np.zeros((len(wedge_vertex), 0))
-    return (
-        np.ascontiguousarray(mesh.bone_ids[wedge_vertex], dtype=np.int32),
-        np.ascontiguousarray(mesh.bone_weights[wedge_vertex], dtype=np.float64),
-    )
-
-
-def _compact(mesh, positions, tri_pos, tri_wedge, tri_alive, tri_source, wedge_vertex, att, channels,
-             links_ids, links_w) -> tuple[Mesh, np.ndarray]:  # fmt: skip
-    """The live triangles over the (wedge, position) pairs they use, renumbered in order of first use,
-    and the input triangle each one descends from.
-
-    Pairs, not wedges: once seams are relaxed a wedge may have moved with its corners to another position.
-    """
-    tw = tri_wedge.reshape(-1, 3)[tri_alive]
-    tp = tri_pos.reshape(-1, 3)[tri_alive]
-    source = tri_source[tri_alive]
-    p = positions[tp]
-    area2 = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    nonzero = np.any(area2 != 0.0, axis=1)  # zero-area triangles carry nothing
-    tw = tw[nonzero].reshape(-1).astype(np.int64)
-    tp = tp[nonzero].reshape(-1).astype(np.int64)
-    source = source[nonzero]
-    _, first, inverse = np.unique(tw * len(positions) + tp, return_index=True, return_inverse=True)
-    triangles = inverse.reshape(-1, 3).astype(np.int32)
-    used = tw[first]
-    out_pos = positions[tp[first]]
-    vertex = wedge_vertex[used]
-    uvs = mesh.uvs[vertex].copy()
-    normals = mesh.normals[vertex].copy()
-    column = 0
-    if "uv" in channels:
-        uvs = att[used, column : column + 2].copy()
-        column += 2
-    if "normal" in channels:
-        n = att[used, column : column + 3]
-        length = np.linalg.norm(n, axis=1, keepdims=True)
-        normals = np.where(length > 0.0, n / np.where(length > 0.0, length, 1.0), normals)
-    bone_ids = bone_weights = None
-    if mesh.bone_ids is not None:
-        bone_ids = links_ids[used].copy()
-        bone_weights = links_w[used].copy()
-    return Mesh(out_pos, normals, uvs, triangles, mesh.material_ids[source], bone_ids, bone_weights), source

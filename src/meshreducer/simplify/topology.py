@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import geometry
 from .._jit import jit
 
 # Vertex kinds decide which collapses are allowed (see quadric.collapse_rule); one row each:
@@ -27,12 +26,6 @@ COMPLEX = 4  # a disc whose wedges do not form a plain seam (seam ends and cross
 
 OPEN_BORDER = 1
 OPEN_SEAM = 2
-
-
-def weld_rows(values: np.ndarray) -> tuple[np.ndarray, int]:
-    """(group of each row, number of groups) for rows of equal values; groups numbered by first use."""
-    group, first = geometry.weld_rows(values)
-    return group, len(first)
 
 
 @jit
