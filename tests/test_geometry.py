@@ -115,3 +115,34 @@ def test_weld_rows_groups_equal_rows_in_order_of_first_use():
     assert len(first) == len(np.unique(many, axis=0))
     assert (expected_inverse.ravel()[first][group] == expected_inverse.ravel()).all()
     assert (many[first][group] == many).all()
+
+
+def test_weld_rows_compares_as_after_adding_zero():
+    # -0.0 welds with 0.0 and a signalling NaN with its quiet form, as `values + 0.0` would make them;
+    # NaNs of other payloads stay apart
+    from meshreducer.geometry import weld_rows
+
+    quiet, signalling, other = np.array(
+        [0x7FF8000000000001, 0x7FF0000000000001, 0x7FF8000000000002], np.uint64
+    ).view(np.float64)
+    rows = np.array([[quiet, -0.0], [signalling, 0.0], [other, 0.0], [np.inf, 1.0], [np.inf, 1.0]])
+    group, first = weld_rows(rows)
+    assert group.tolist() == [0, 0, 1, 2, 2]
+    assert first.tolist() == [0, 2, 3]
+    assert group.dtype == np.int32 and first.dtype == np.int64
+
+
+def test_bounds_are_numpys_column_min_and_max():
+    from meshreducer.geometry import bounds
+
+    rng = np.random.default_rng(3)
+    points = rng.normal(size=(1000, 3))
+    points[17, 1] = -0.0
+    lo, hi = bounds(points)
+    assert lo.tolist() == points.min(axis=0).tolist() and hi.tolist() == points.max(axis=0).tolist()
+    points[500, 2] = np.nan
+    lo, hi = bounds(points)
+    assert np.isnan(lo[2]) and np.isnan(hi[2]) and lo[:2].tolist() == points[:, :2].min(axis=0).tolist()
+    assert [a.tolist() for a in bounds(points[:1])] == [points[0].tolist()] * 2
+    with pytest.raises(ValueError):
+        bounds(np.zeros((0, 3)))

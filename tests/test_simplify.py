@@ -485,16 +485,46 @@ def test_textured_game_models_reach_the_target_by_relaxing_seams(corpus, name, r
         assert set(np.unique(mesh.bone_ids[mesh.bone_weights > 0])) <= set(np.unique(src.bone_ids))
 
 
+def separate_spheres(count: int, subdivisions: int = 2) -> Mesh:
+    parts = [icosphere(subdivisions) for _ in range(count)]
+    pos = np.vstack([p.positions + np.array([3.0 * i, 0.0, 0.0]) for i, p in enumerate(parts)])
+    tris = np.vstack([p.triangles + i * len(p.positions) for i, p in enumerate(parts)])
+    return Mesh(pos, pos.copy(), np.zeros((len(pos), 2)), tris, np.zeros(len(tris), np.int32))
+
+
+def test_a_model_of_separate_parts_stops_at_their_minimum_and_says_so():
+    out, info = simplify_with_info(Model(separate_spheres(5)), triangles=2)
+    assert out.mesh.triangle_count == 4 * 5  # each closed part down to a tetrahedron
+    assert info["reason"].startswith("no collapse possible: the model is 5 separate parts")
+
+
 @pytest.mark.corpus
-def test_a_model_of_separate_parts_stops_at_their_minimum_and_says_so(corpus):
+def test_a_model_of_many_pieces_stops_above_an_unreachable_target_and_says_why(corpus):
     import meshreducer
 
     model = meshreducer.load(corpus / "source-goblin" / "Goblin_Reference.smd")
-    out, info = simplify_with_info(model, ratio=0.005)  # 12 triangles asked of a model of 9 pieces
-    assert info["reason"].startswith("no collapse possible: the model is ")
-    assert "separate parts" in info["reason"]
-    parts = int(info["reason"].split("the model is ")[1].split()[0])
-    assert parts > 1 and info["target"] < out.mesh.triangle_count <= 4 * parts
+    out, info = simplify_with_info(model, ratio=0.005)  # 12 triangles asked of a model of 9 closed pieces
+    assert info["reason"].startswith("no collapse possible")
+    assert info["target"] < out.mesh.triangle_count <= 0.03 * model.mesh.triangle_count
+
+
+def test_two_threads_give_one_answer_and_keep_the_guarantees(monkeypatch):
+    from meshreducer.simplify import quadric
+
+    monkeypatch.setattr(quadric, "PARALLEL_MIN", 0)  # the sphere is far below the sizes that use threads
+    monkeypatch.setattr(quadric, "PARALLEL_GOAL", 100)
+    monkeypatch.setattr(quadric.os, "cpu_count", lambda: 2)
+    mesh = icosphere(4)
+    out, _ = quadric.simplify_mesh(mesh, 300)
+    again, _ = quadric.simplify_mesh(mesh, 300)
+    assert np.array_equal(out.triangles, again.triangles) and np.array_equal(out.positions, again.positions)
+    assert abs(out.triangle_count - 300) <= 2
+    assert euler(out) == euler(mesh) == 2
+    _, counts = edges_of(welded(out))
+    assert np.all(counts == 2)  # closed: no border edge appeared
+    monkeypatch.setattr(quadric.os, "cpu_count", lambda: 1)
+    alone, _ = quadric.simplify_mesh(mesh, 300)
+    assert not np.array_equal(alone.positions, out.positions)  # the two-thread path did run
 
 
 @pytest.mark.corpus

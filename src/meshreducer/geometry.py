@@ -1,4 +1,5 @@
-"""Geometry helpers every part of MeshReducer shares: face and vertex normals of an indexed mesh.
+"""Geometry helpers every part of MeshReducer shares: face and vertex normals of an indexed mesh,
+bounds, and the exact welding of equal rows.
 
 Vertex normals weight each incident triangle's normal by its area times the corner's angle.
 The angle term (Thürmer & Wüthrich 1998, "Computing vertex normals from polygonal facets") makes the
@@ -12,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import jit
+from ._jit import jit, prefetch
 
 #: The normal given to vertices no (non-degenerate) triangle touches.
 DEFAULT_NORMAL = (0.0, 0.0, 1.0)
@@ -105,52 +106,127 @@ def normalise_rows(vectors: np.ndarray) -> np.ndarray:
 
 
 @jit
-def _weld_bits(keys):
-    """Group equal rows of an (N, C) int64 array by open-addressing hashing (FNV-1a over the words):
-    (group of each row, first row of each group), groups numbered in order of first appearance."""
-    n, cols = keys.shape
+def column_bounds(points):
+    """`bounds` for kernels (no check that there is a point)."""
+    lo = points[0].copy()
+    hi = points[0].copy()
+    for i in range(1, points.shape[0]):
+        for k in range(points.shape[1]):
+            x = points[i, k]
+            if x < lo[k] or x != x:  # a NaN sticks, as in ndarray.min and max
+                lo[k] = x
+            if x > hi[k] or x != x:
+                hi[k] = x
+    return lo, hi
+
+
+def bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(points.min(axis=0), points.max(axis=0))`` of an (N, C) float64 array, N >= 1, in one pass:
+    numpy reduces a 3-column array along its rows several times slower."""
+    points = np.asarray(points, dtype=np.float64)
+    if len(points) == 0:
+        raise ValueError("bounds of no points")
+    return column_bounds(points)
+
+
+_NEGATIVE_ZERO = -0x8000000000000000  # the bits of -0.0 read as an int64
+_EXPONENT = 0x7FF0000000000000
+_MANTISSA = 0x000FFFFFFFFFFFFF
+_QUIET = 0x0008000000000000
+_LOW_WORD = 0xFFFFFFFF
+_PREFETCH_AHEAD = 16  # rows: enough table reads in flight to hide a memory round trip
+
+
+@jit
+def canonical_bits(bits):
+    """The bits of ``x + 0.0`` for the float64 x whose bits are `bits` (as an int64): -0.0 becomes 0.0 and
+    a signalling NaN quiet, as the addition would make them, without a pass that copies the array."""
+    if bits & _EXPONENT == _EXPONENT:  # rare: infinities and NaNs
+        return bits | _QUIET if bits & _MANTISSA != 0 else bits
+    return 0 if bits == _NEGATIVE_ZERO else bits
+
+
+@jit
+def _hash_word(h, word):
+    """One step of the row hash (FNV-1a over 64-bit words, with a shift that mixes high bits down)."""
+    h = (h ^ np.uint64(word)) * np.uint64(1099511628211)
+    return h ^ (h >> np.uint64(29))
+
+
+_HASH_SEED = 14695981039346656037
+
+
+@jit
+def _hash_table(n):
+    """An empty open-addressing table for n keys: a power of two of at least 2n + 2 slots (probes stay
+    short at under half load), each -1 or `tag << 32 | group`, the tag being 31 bits of the key's hash
+    so that a probe rarely has to read a key to tell it from another."""
     size = 1
     while size < 2 * n + 2:
         size *= 2
-    table = np.full(size, -1, dtype=np.int32)
+    return np.full(size, -1, dtype=np.int64)
+
+
+@jit
+def _hash_tag(h):
+    return np.int64(h >> np.uint64(33)) << 32
+
+
+@jit
+def weld_bits(bits):
+    """`weld_rows` for kernels: the rows of an (N, C) int64 array, float64 bits (``values.view(np.int64)``),
+    grouped where equal as `canonical_bits`: (group of each row, first row of each group; a view into a
+    buffer of N)."""
+    n, cols = bits.shape
+    hashes = np.empty(n, dtype=np.uint64)
+    for i in range(n):
+        h = np.uint64(_HASH_SEED)
+        for j in range(cols):
+            h = _hash_word(h, canonical_bits(bits[i, j]))
+        hashes[i] = h
+    table = _hash_table(n)
+    mask = table.shape[0] - 1
     group = np.empty(n, dtype=np.int32)
     first = np.empty(n, dtype=np.int64)
     count = 0
     for i in range(n):
-        h = np.uint64(14695981039346656037)
-        for j in range(cols):
-            h = (h ^ np.uint64(keys[i, j])) * np.uint64(1099511628211)
-            h ^= h >> np.uint64(29)
-        slot = np.int64(h & np.uint64(size - 1))
+        if i + _PREFETCH_AHEAD < n:  # hash slots are random: without this nearly every probe waits on memory
+            prefetch(table, np.int64(hashes[i + _PREFETCH_AHEAD] & np.uint64(mask)))
+        slot = np.int64(hashes[i] & np.uint64(mask))
+        tag = _hash_tag(hashes[i])
         while True:
-            g = table[slot]
-            if g < 0:
-                table[slot] = count
+            entry = table[slot]
+            if entry < 0:
+                table[slot] = tag | count
                 first[count] = i
                 group[i] = count
                 count += 1
                 break
-            r = first[g]
-            same = True
-            for j in range(cols):
-                if keys[r, j] != keys[i, j]:
-                    same = False
+            if entry - (entry & _LOW_WORD) == tag:
+                g = entry & _LOW_WORD
+                r = first[g]
+                same = True
+                for j in range(cols):
+                    a = bits[r, j]
+                    b = bits[i, j]
+                    if a != b and canonical_bits(a) != canonical_bits(b):
+                        same = False
+                        break
+                if same:
+                    group[i] = g
                     break
-            if same:
-                group[i] = g
-                break
-            slot = (slot + 1) & (size - 1)
-    return group, first[:count].copy()
+            slot = (slot + 1) & mask
+    return group, first[:count]
 
 
 def weld_rows(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(group of each row, first row of each group) for the rows of `values` that are exactly equal;
     groups are numbered in order of first appearance, and -0.0 equals 0.0. Linear time (a hash table),
     unlike ``np.unique(axis=0)``, which sorts."""
-    values = np.asarray(values, dtype=np.float64)
+    values = np.ascontiguousarray(values, dtype=np.float64)
     if values.ndim == 1:
         values = values[:, None]
     if len(values) == 0:
         return np.zeros(0, np.int32), np.zeros(0, np.int64)
-    keys = np.ascontiguousarray(values + 0.0).view(np.int64)  # + 0.0 turns -0.0 into 0.0
-    return _weld_bits(keys)
+    group, first = weld_bits(values.view(np.int64))
+    return group, first.copy()

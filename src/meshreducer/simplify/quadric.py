@@ -32,14 +32,17 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, prefetch
 from ..errors import Cancelled
+from ..geometry import bounds
 from ..model import Mesh
 from .topology import (
     BORDER,
@@ -58,6 +61,9 @@ log = logging.getLogger(__name__)
 
 # divisions are guarded where it matters: no Python exception checks in the kernels
 kernel = jit(error_model="numpy")
+# the loops over candidates and collapses: without reference counting (they allocate nothing; their
+# callers pass scratch space), which had cost a fifth of their time in atomic increments and decrements
+loop_kernel = jit(error_model="numpy", _nrt=False)
 # numba passes every array argument of a call with its reference count taken and dropped: the per-collapse
 # helpers, called with dozens of arrays, are inlined into their loops instead
 inline_kernel = jit(error_model="numpy", inline="always")
@@ -65,7 +71,6 @@ inline_kernel = jit(error_model="numpy", inline="always")
 QN = 11  # geometric quadric: a00 a11 a22 a01 a02 a12 b0 b1 b2 c w (w = summed area)
 AQ0 = 11  # attribute quadric head: M (6, as above), bvec (3), c, W; then per channel G (3), D
 
-_SCRATCH = 1 << 16  # corners of one vertex that a collapse may gather
 FLIP_COS = 0.25  # a triangle whose normal turns by more than ~75 degrees counts as flipped
 # a sorted pass stops at PASS_BOUND x the cost of its goal-th candidate, and after removing PASS_FRACTION of
 # the triangles still to go (at least PASS_MIN): edges touched in a pass wait for the next one, so a pass
@@ -74,6 +79,13 @@ FLIP_COS = 0.25  # a triangle whose normal turns by more than ~75 degrees counts
 PASS_BOUND = 1.5
 PASS_FRACTION = 0.4
 PASS_MIN = 1000
+# the sort keeps 3 bits of each cost's mantissa (buckets 9% wide): on the 900k-triangle mesh 2 bits made
+# the pass 8% faster and 4 bits 4% slower, but 2 bits cost the bunny 30% in Hausdorff distance
+SORT_MANTISSA_BITS = 3  # see sort_order
+PARALLEL_MIN = 50_000  # vertices; below, ranking in one thread
+PARALLEL_GOAL = (
+    20_000  # triangles still to remove; below, collapsing in one thread (to meet the target exactly)
+)
 REGULARIZE = 1e-4  # pull toward the edge midpoint along directions the quadric leaves free
 
 # relaxation levels (st[_RELAXED]) taken in turn while the target is out of reach
@@ -98,10 +110,30 @@ _TARGET, _CHUNK, _EXHAUSTED, _FULL = 0, 1, 2, 3
     _OVERFLOW,
     _PASS_REMOVED,
     _RELAXED,
-) = range(13)
+    _ADJ_END,
+    _ADJ_LIMIT,
+    _SPAN_LO,
+    _SPAN_HI,
+    _DEFERRED,
+) = range(18)
 
 
 # ---------------------------------------------------------------- quadrics
+
+
+@kernel
+def _triangle_normals(pos, tri_pos):
+    """Each triangle's (unnormalised) normal: its input orientation, for the flip guard."""
+    m = tri_pos.shape[0] // 3
+    out = np.empty((m, 3))
+    for t in range(m):
+        i0, i1, i2 = tri_pos[3 * t], tri_pos[3 * t + 1], tri_pos[3 * t + 2]
+        ex, ey, ez = pos[i1, 0] - pos[i0, 0], pos[i1, 1] - pos[i0, 1], pos[i1, 2] - pos[i0, 2]
+        fx, fy, fz = pos[i2, 0] - pos[i0, 0], pos[i2, 1] - pos[i0, 1], pos[i2, 2] - pos[i0, 2]
+        out[t, 0] = ey * fz - ez * fy
+        out[t, 1] = ez * fx - ex * fz
+        out[t, 2] = ex * fy - ey * fx
+    return out
 
 
 @kernel
@@ -259,21 +291,19 @@ def _corner_of(tri_pos, t, v):
 
 
 @kernel
-def _edge_triangles(a, b, head, nxt, tri_pos, tri_alive):
+def _edge_triangles(a, b, vfirst, vcount, adj, tri_pos, tri_alive):
     """How many live triangles have edge a-b, and the first two of them."""
     nt = 0
     t0 = -1
     t1 = -1
-    c = head[a]
-    while c >= 0:
-        t = c // 3
+    for i in range(vfirst[a], vfirst[a] + vcount[a]):
+        t = adj[i] // 3
         if tri_alive[t] and (tri_pos[3 * t] == b or tri_pos[3 * t + 1] == b or tri_pos[3 * t + 2] == b):
             if nt == 0:
                 t0 = t
             else:
                 t1 = t
             nt += 1
-        c = nxt[c]
     return nt, t0, t1
 
 
@@ -366,7 +396,7 @@ def _solve(acc, r, mx, my, mz):
 
 # inlined into its callers: a call passing seventeen arrays cost more than the evaluation itself
 @jit(error_model="numpy", inline="always")
-def evaluate_edge(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, nxt, tri_pos, tri_wedge,
+def evaluate_edge(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, vfirst, adj, tri_pos, tri_wedge,
                   tri_alive, acc, full, relaxed, nt_known, t0_known, t1_known):  # fmt: skip
     """The best allowed collapse of edge a-b; `full` also finds the edge's triangles and wedges.
 
@@ -386,7 +416,7 @@ def evaluate_edge(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags
         if nt_known >= 0:  # the caller has walked the corners already
             nt, t0, t1 = nt_known, t0_known, t1_known
         else:
-            nt, t0, t1 = _edge_triangles(a, b, head, nxt, tri_pos, tri_alive)
+            nt, t0, t1 = _edge_triangles(a, b, vfirst, vcount, adj, tri_pos, tri_alive)
         if nt == 0 or nt > 2:
             return bad
         wa0 = tri_wedge[_corner_of(tri_pos, t0, a)]
@@ -414,7 +444,8 @@ def evaluate_edge(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags
     )
     flip = ba  # relabel the shorter corner list when either way is allowed
     if optimal:
-        flip = vcount[b] < vcount[a] or (vcount[b] == vcount[a] and b < a)
+        # (ranking reads no list length: another thread may be pruning that list)
+        flip = (vcount[b] < vcount[a] or (vcount[b] == vcount[a] and b < a)) if full else b < a
     elif ab and ba:  # either end may stay: keep the one whose position costs less
         bx, by, bz = pos[b, 0], pos[b, 1], pos[b, 2]
         ax, ay, az = pos[a, 0], pos[a, 1], pos[a, 2]
@@ -610,50 +641,61 @@ def _add_candidate(a, b, cost, st, hkey, hid, ea, eb, esa, esb, stamp, sift):
     st[_HSIZE] += 1
 
 
-@kernel
-def rank_edges(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, tail, nxt, tri_pos, tri_wedge,
-               tri_alive, stamp, mark, st, hkey, hid, ea, eb, esa, esb, heapify):  # fmt: skip
-    """(Re)build the candidates from every live edge (a heap if `heapify`); prunes dead corners on the way."""
-    st[_HSIZE] = 0
-    st[_POOL] = 0
-    st[_OVERFLOW] = 0
-    acc = np.zeros(9)
-    for v in range(head.shape[0]):
-        if stamp[v] < 0:
-            continue
-        st[_TAG] += 1
-        tag = st[_TAG]
-        _prune(v, head, tail, nxt, vcount, tri_alive)
-        c = head[v]
-        while c >= 0:
-            t = c // 3
+@loop_kernel
+def rank_span(lo, hi, changed_only, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, vfirst, adj,
+              tri_pos, tri_wedge, tri_alive, stamp, ranked, relaxed, mark, counters, hkey, ea, eb, esa, esb, end,
+              acc):  # fmt: skip
+    """Rank the edges of vertices lo..hi-1 into the candidate arrays from `end`; returns the new end.
+
+    `changed_only` (re-ranking after a pass): only the vertices whose stamp moved since `ranked`, and their
+    edges to any vertex; else every live vertex's edges to higher-numbered ones. Prunes the dead corners of
+    the vertices it visits and of no other, so that two spans can run at once (each with its own `mark`
+    and `counters`: 0 tag, 1 edges the rules forbid, 2 overflow). Candidates come in vertex order."""
+    for v in range(lo, hi):
+        if stamp[v] < 0 or (changed_only and stamp[v] == ranked[v]):
+            continue  # gone, or unchanged: its edges to unchanged vertices kept their entries
+        counters[0] += 1
+        tag = counters[0]
+        mark[v] = tag
+        _prune(v, vfirst, adj, vcount, tri_alive)
+        for i in range(vfirst[v], vfirst[v] + vcount[v]):
+            t = adj[i] // 3
             for k in range(3):
                 x = tri_pos[3 * t + k]
-                if x > v and mark[x] != tag:
-                    mark[x] = tag
-                    if not use_attr and (kind[v] == MANIFOLD or kind[x] == MANIFOLD):
-                        cost = rank_cost(v, x, pos, q, kind, normalize)
-                    else:
-                        r = evaluate_edge(v, x, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, nxt,
-                                          tri_pos, tri_wedge, tri_alive, acc, False, st[_RELAXED], -1, -1, -1)  # fmt: skip
-                        if not r[0]:
-                            st[_REJ_RULE] += 1  # kinds forbid it (locked, seam or border rules)
-                            continue
-                        cost = r[1]
-                    _add_candidate(v, x, cost, st, hkey, hid, ea, eb, esa, esb, stamp, False)
-            c = nxt[c]
-    if heapify:
-        for i in range(st[_HSIZE] // 2 - 1, -1, -1):
-            _sift_down(hkey, hid, st[_HSIZE], i)
+                if mark[x] == tag:
+                    continue
+                mark[x] = tag
+                if changed_only:
+                    if x < v and stamp[x] != ranked[x]:
+                        continue  # both ends changed: x's turn does this edge
+                elif x < v:
+                    continue  # x's turn did it
+                if not use_attr and (kind[v] == MANIFOLD or kind[x] == MANIFOLD):
+                    cost = rank_cost(v, x, pos, q, kind, normalize)
+                else:
+                    r = evaluate_edge(v, x, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, vfirst, adj,
+                                      tri_pos, tri_wedge, tri_alive, acc, False, relaxed, -1, -1, -1)  # fmt: skip
+                    if not r[0]:
+                        counters[1] += 1  # kinds forbid it (locked, seam or border rules)
+                        continue
+                    cost = r[1]
+                if end >= hkey.shape[0]:
+                    counters[2] = 1  # the caller re-ranks every edge into a fresh pool
+                    return end
+                hkey[end] = cost
+                ea[end] = v
+                eb[end] = x
+                esa[end] = stamp[v]
+                esb[end] = stamp[x]
+                end += 1
+    return end
 
 
-@kernel
-def rerank_edges(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, tail, nxt, tri_pos, tri_wedge,
-                 tri_alive, stamp, ranked, mark, st, hkey, hid, ea, eb, esa, esb):  # fmt: skip
-    """Refresh the candidates after a pass: keep those whose two ends did not change since `ranked`, and
-    evaluate afresh only the edges around vertices that did (the survivors of the pass's collapses)."""
+@loop_kernel
+def keep_unchanged(stamp, hkey, ea, eb, esa, esb, n):
+    """Keep, in order, the first n candidates whose two ends did not change since they were ranked."""
     kept = 0
-    for i in range(st[_HSIZE]):
+    for i in range(n):
         a = ea[i]
         b = eb[i]
         if stamp[a] == esa[i] and stamp[b] == esb[i]:
@@ -663,87 +705,59 @@ def rerank_edges(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcoun
             esa[kept] = esa[i]
             esb[kept] = esb[i]
             kept += 1
-    st[_HSIZE] = kept
-    st[_POOL] = kept
-    acc = np.zeros(9)
-    for v in range(head.shape[0]):
-        if stamp[v] < 0 or stamp[v] == ranked[v]:
-            continue  # gone, or unchanged: its edges to unchanged vertices kept their entries
-        st[_TAG] += 1
-        tag = st[_TAG]
-        mark[v] = tag
-        _prune(v, head, tail, nxt, vcount, tri_alive)
-        c = head[v]
-        while c >= 0:
-            t = c // 3
-            for k in range(3):
-                x = tri_pos[3 * t + k]
-                if mark[x] != tag:
-                    mark[x] = tag
-                    if x < v and stamp[x] != ranked[x]:
-                        continue  # both ends changed: x's turn already did this edge
-                    if not use_attr and (kind[v] == MANIFOLD or kind[x] == MANIFOLD):
-                        cost = rank_cost(v, x, pos, q, kind, normalize)
-                    else:
-                        r = evaluate_edge(v, x, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, nxt,
-                                          tri_pos, tri_wedge, tri_alive, acc, False, st[_RELAXED], -1, -1, -1)  # fmt: skip
-                        if not r[0]:
-                            st[_REJ_RULE] += 1  # kinds forbid it (locked, seam or border rules)
-                            continue
-                        cost = r[1]
-                    _add_candidate(v, x, cost, st, hkey, hid, ea, eb, esa, esb, stamp, False)
-            c = nxt[c]
-    for v in range(head.shape[0]):
-        ranked[v] = stamp[v]
+    return kept
+
+
+@loop_kernel
+def heapify(hkey, hid, n):
+    for i in range(n):
+        hid[i] = i
+    for i in range(n // 2 - 1, -1, -1):
+        _sift_down(hkey, hid, n, i)
+
+
+@loop_kernel
+def _rebuild_adjacency(tri_pos, tri_alive, vfirst, vcount, adj, st):
+    """Every vertex's live corners, in corner order, one list after another from the start of adj."""
+    for v in range(vcount.shape[0]):
+        vcount[v] = 0
+    for c in range(tri_pos.shape[0]):
+        if tri_alive[c // 3]:
+            vcount[tri_pos[c]] += 1
+    total = 0
+    for v in range(vcount.shape[0]):
+        vfirst[v] = total
+        total += vcount[v]
+        vcount[v] = 0
+    for c in range(tri_pos.shape[0]):
+        if tri_alive[c // 3]:
+            v = tri_pos[c]
+            adj[vfirst[v] + vcount[v]] = c
+            vcount[v] += 1
+    st[_ADJ_END] = total
 
 
 @inline_kernel
-def _prune(v, head, tail, nxt, vcount, tri_alive):
-    prev = -1
-    c = head[v]
-    while c >= 0:
-        n = nxt[c]
+def _prune(v, vfirst, adj, vcount, tri_alive):
+    """Drop the dead corners from v's list, in place: the apexes of collapsed edges collect them."""
+    head = vfirst[v]
+    n = 0
+    for i in range(head, head + vcount[v]):
+        c = adj[i]
         if tri_alive[c // 3]:
-            prev = c
-        else:
-            if prev < 0:
-                head[v] = n
-            else:
-                nxt[prev] = n
-            if tail[v] == c:
-                tail[v] = prev
-            vcount[v] -= 1
-        c = n
+            adj[head + n] = c
+            n += 1
+    vcount[v] = n
 
 
 # ---------------------------------------------------------------- the collapse loop
 
 
 @inline_kernel
-def _gather(v, head, tail, nxt, vcount, tri_alive, buf):
-    """The live corners of v into buf (their count), or -1 when they do not fit; unlinks the dead ones
-    on the way (the apexes of collapsed edges collect them, and rerank_edges prunes only moved vertices)."""
-    n = 0
-    prev = -1
-    c = head[v]
-    while c >= 0:
-        following = nxt[c]
-        if tri_alive[c // 3]:
-            if n == buf.shape[0]:
-                return -1
-            buf[n] = c
-            n += 1
-            prev = c
-        else:
-            if prev < 0:
-                head[v] = following
-            else:
-                nxt[prev] = following
-            if tail[v] == c:
-                tail[v] = prev
-            vcount[v] -= 1
-        c = following
-    return n
+def _gather(v, vfirst, adj, vcount, tri_alive):
+    """The live corners of v: its list, pruned, as a view."""
+    _prune(v, vfirst, adj, vcount, tri_alive)
+    return adj[vfirst[v] : vfirst[v] + vcount[v]]
 
 
 @inline_kernel
@@ -757,30 +771,44 @@ def _has_triangle_in(buf, n, c1, c2, tri_pos):
 
 
 @inline_kernel
-def _link_condition_in(s, d, nt, t0, t1, bs, ns, bd, nd, tri_pos, mark, mark2, tag):
-    """Link(s) and link(d) meet exactly in link(s-d): the nt apexes of the edge's triangles, no edge."""
+def _link_condition_in(s, d, nt, t0, t1, bs, ns, bd, nd, tri_pos, around):
+    """Link(s) and link(d) meet exactly in link(s-d): the nt apexes of the edge's triangles, no edge.
+
+    By direct comparison: the neighbours of s (outside the edge's triangles) go into the small `around`,
+    and no vertex of d's other triangles may be one of them. Marking them in vertex-sized arrays instead
+    had cost two cache misses per neighbour."""
+    c1 = tri_pos[3 * t0] + tri_pos[3 * t0 + 1] + tri_pos[3 * t0 + 2] - s - d
+    c2 = c1
+    if nt == 2:
+        c2 = tri_pos[3 * t1] + tri_pos[3 * t1 + 1] + tri_pos[3 * t1 + 2] - s - d
+        if c1 == c2:
+            return False
+    m = 0
     for i in range(ns):
         t = bs[i] // 3
-        for k in range(3):
-            mark[tri_pos[3 * t + k]] = tag
-    common = 0
-    for i in range(nd):
-        t = bd[i] // 3
+        if t in (t0, t1):
+            continue  # the edge's own triangles: s, d and an apex
         for k in range(3):
             v = tri_pos[3 * t + k]
-            if v != s and v != d and mark[v] == tag and mark2[v] != tag:
-                mark2[v] = tag
-                common += 1
-    if common != nt:
-        return False
-    if (
-        nt == 2
-    ):  # nor in the edge between the apexes: triangles (s, c1, c2) and (d, c1, c2) would fold together
-        c1 = tri_pos[3 * t0] + tri_pos[3 * t0 + 1] + tri_pos[3 * t0 + 2] - s - d
-        c2 = tri_pos[3 * t1] + tri_pos[3 * t1 + 1] + tri_pos[3 * t1 + 2] - s - d
-        if _has_triangle_in(bs, ns, c1, c2, tri_pos) and _has_triangle_in(bd, nd, c1, c2, tri_pos):
-            return False
-    return True
+            if v != s and v != c1 and v != c2:
+                if m == around.shape[0]:
+                    return False  # a vertex of extreme valence: leave it be
+                around[m] = v
+                m += 1
+    for i in range(nd):
+        t = bd[i] // 3
+        if t in (t0, t1):
+            continue
+        for k in range(3):
+            v = tri_pos[3 * t + k]
+            if v != d:
+                for j in range(m):
+                    if around[j] == v:
+                        return False  # a third common neighbour: the collapse would pinch the surface
+    # nor in the edge between the apexes: triangles (s, c1, c2) and (d, c1, c2) would fold together
+    return not (
+        nt == 2 and _has_triangle_in(bs, ns, c1, c2, tri_pos) and _has_triangle_in(bd, nd, c1, c2, tri_pos)
+    )
 
 
 @inline_kernel
@@ -816,20 +844,36 @@ def _flips_in(v, other, x, y, z, buf, n, pos, tri_pos, ref):
 
 
 @inline_kernel
-def _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, tail, nxt, tri_pos,
-                  tri_wedge, tri_alive, ref, stamp, mark, mark2, st, sf, link_ids, link_w, max_error,
+def _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, vfirst, adj, tri_pos,
+                  tri_wedge, tri_alive, ref, stamp, mark, st, sf, link_ids, link_w, max_error,
                   scratch):  # fmt: skip
     """Collapse edge a-b if every guard allows it; returns the surviving vertex, or -1.
 
-    The two corner lists are walked once each, into bufa and bufb; every guard reads those. (At most 30
-    arguments, the scratch arrays in one tuple: Python passes longer calls as *args, which numba cannot inline.)
+    The two corner lists are pruned once each; every guard reads those. (At most 30 arguments, the scratch
+    arrays in one tuple: Python passes longer calls as *args, which numba cannot inline.)
     """
-    acc, new_ids, new_w, bufa, bufb = scratch
-    na = _gather(a, head, tail, nxt, vcount, tri_alive, bufa)
-    nb = _gather(b, head, tail, nxt, vcount, tri_alive, bufb)
-    if na < 0 or nb < 0:
-        st[_REJ_RULE] += 1  # a vertex with more corners than the scratch space: leave it be
-        return -1
+    acc, new_ids, new_w, around = scratch
+    if st[_ADJ_END] + vcount[a] + vcount[b] > st[_ADJ_LIMIT]:
+        if st[_ADJ_LIMIT] < adj.shape[0]:
+            st[_DEFERRED] += 1  # a span's share of the free list space is used up: a later pass does it
+            return -1
+        _rebuild_adjacency(tri_pos, tri_alive, vfirst, vcount, adj, st)  # room for the merged list
+    bufa = _gather(a, vfirst, adj, vcount, tri_alive)
+    bufb = _gather(b, vfirst, adj, vcount, tri_alive)
+    na = bufa.shape[0]
+    nb = bufb.shape[0]
+    lo = st[_SPAN_LO]
+    hi = st[_SPAN_HI]
+    if lo > 0 or hi < vfirst.shape[0]:  # another thread works beside this one: stay inside the span
+        for side in range(2):
+            buf = bufa if side == 0 else bufb
+            for i in range(buf.shape[0]):
+                t = buf[i] // 3
+                for k in range(3):
+                    v = tri_pos[3 * t + k]
+                    if v < lo or v >= hi:
+                        st[_DEFERRED] += 1  # the neighbourhood reaches the other span: a later pass does it
+                        return -1
     nt = 0
     t0 = -1
     t1 = -1
@@ -841,7 +885,7 @@ def _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags
             else:
                 t1 = t
             nt += 1
-    r = evaluate_edge(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, nxt, tri_pos,
+    r = evaluate_edge(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, vfirst, adj, tri_pos,
                       tri_wedge, tri_alive, acc, True, st[_RELAXED], nt, t0, t1)  # fmt: skip
     ok, _, error, s, d, x, y, z, u, nt, t0, t1, ws0, wd0, ws1, wd1 = r
     if not ok:
@@ -862,8 +906,7 @@ def _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags
             if w != ws0 and w != ws1:
                 st[_REJ_RULE] += 1  # a wedge of s has no partner across the edge
                 return -1
-    st[_TAG] += 1
-    if not _link_condition_in(s, d, nt, t0, t1, bs, ns, bd, nd, tri_pos, mark, mark2, st[_TAG]):
+    if not _link_condition_in(s, d, nt, t0, t1, bs, ns, bd, nd, tri_pos, around):
         st[_REJ_LINK] += 1
         return -1
     moves_d = x != pos[d, 0] or y != pos[d, 1] or z != pos[d, 2]
@@ -914,28 +957,23 @@ def _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags
         flags[d] |= flags[s]
         if kept_wedges:
             kind[d] = COMPLEX  # its wedges are no plain seam any more
-    # d's list anew: its live corners, then those s brought (the dead corners of the edge left out)
-    last = -1
+    # d's list anew, in the free space after every list: its live corners, then those s brought (the
+    # dead corners of the edge left out); the old places of both are garbage until the next rebuild
+    first = st[_ADJ_END]
     count = 0
-    for side in range(2):
-        buf, nbuf = (bd, nd) if side == 0 else (bs, ns)
-        for i in range(nbuf):
-            c = buf[i]
-            if tri_alive[c // 3]:
-                if last < 0:
-                    head[d] = c
-                else:
-                    nxt[last] = c
-                last = c
-                count += 1
-    if last < 0:
-        head[d] = -1
-    else:
-        nxt[last] = -1
-    tail[d] = last
+    for i in range(nd):
+        c = bd[i]
+        if tri_alive[c // 3]:
+            adj[first + count] = c
+            count += 1
+    for i in range(ns):
+        c = bs[i]
+        if tri_alive[c // 3]:
+            adj[first + count] = c
+            count += 1
+    st[_ADJ_END] = first + count
+    vfirst[d] = first
     vcount[d] = count
-    head[s] = -1
-    tail[s] = -1
     vcount[s] = 0
     pos[d, 0] = x
     pos[d, 1] = y
@@ -950,17 +988,12 @@ def _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags
     return d
 
 
-@kernel
-def run_collapses(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, tail, nxt, tri_pos, tri_wedge,
-                  tri_alive, ref, stamp, mark, mark2, st, sf, hkey, hid, ea, eb, esa, esb, link_ids, link_w,
-                  target, max_error, chunk):  # fmt: skip
+@loop_kernel
+def run_collapses(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, vfirst, adj, tri_pos, tri_wedge,
+                  tri_alive, ref, stamp, mark, st, sf, hkey, hid, ea, eb, esa, esb, link_ids, link_w,
+                  target, max_error, chunk, scratch):  # fmt: skip
     """Heap strategy: pop collapses cheapest first, perform the valid ones, re-rank around each result."""
-    acc = np.zeros(9)
-    new_ids = np.zeros(max(link_ids.shape[1], 1), dtype=link_ids.dtype)
-    new_w = np.zeros(max(link_ids.shape[1], 1))
-    bufa = np.empty(_SCRATCH, dtype=np.int32)
-    bufb = np.empty(_SCRATCH, dtype=np.int32)
-    scratch = (acc, new_ids, new_w, bufa, bufb)
+    acc = scratch[0]
     done = 0
     while st[_LIVE] > target:
         if done >= chunk:
@@ -979,8 +1012,8 @@ def run_collapses(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcou
         b = eb[e]
         if stamp[a] != esa[e] or stamp[b] != esb[e]:
             continue  # an end moved since this entry was made
-        d = _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, tail, nxt, tri_pos,
-                          tri_wedge, tri_alive, ref, stamp, mark, mark2, st, sf, link_ids, link_w, max_error,
+        d = _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, vfirst, adj, tri_pos,
+                          tri_wedge, tri_alive, ref, stamp, mark, st, sf, link_ids, link_w, max_error,
                           scratch)  # fmt: skip
         if d < 0:
             continue
@@ -989,9 +1022,8 @@ def run_collapses(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcou
         st[_TAG] += 1
         tag = st[_TAG]
         mark[d] = tag
-        c = head[d]
-        while c >= 0:
-            t = c // 3
+        for i in range(vfirst[d], vfirst[d] + vcount[d]):
+            t = adj[i] // 3
             for k in range(3):
                 v = tri_pos[3 * t + k]
                 if mark[v] != tag:
@@ -999,49 +1031,82 @@ def run_collapses(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcou
                     if not use_attr and (kind[d] == MANIFOLD or kind[v] == MANIFOLD):
                         cost = rank_cost(d, v, pos, q, kind, normalize)
                     else:
-                        r2 = evaluate_edge(d, v, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head,
-                                           nxt, tri_pos, tri_wedge, tri_alive, acc, False, st[_RELAXED], -1, -1, -1)  # fmt: skip
+                        r2 = evaluate_edge(d, v, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, vfirst,
+                                           adj, tri_pos, tri_wedge, tri_alive, acc, False, st[_RELAXED], -1, -1, -1)  # fmt: skip
                         if not r2[0]:
                             continue
                         cost = r2[1]
                     _add_candidate(d, v, cost, st, hkey, hid, ea, eb, esa, esb, stamp, True)
-            c = nxt[c]
     return _TARGET
 
 
-@kernel
-def sort_candidates(hkey, ea, eb, esa, esb, n):
-    """Put the first n candidates in rising cost order, in place: a stable radix sort on the top 32 bits of
-    the (non-negative) costs. The pass then reads its candidates in sequence instead of at random."""
+@loop_kernel
+def sort_order(hkey, n, mantissa_bits, count, order):
+    """The order that puts the first n candidates in rising cost: one counting-sort pass on the exponent
+    and the top `mantissa_bits` (at most 4) of the (non-negative) costs, stable within a bucket.
+
+    Candidates of one bucket keep the order they were ranked in, which follows the vertex numbering, i.e.
+    space: consecutive collapses then touch memory that is near, which the pass needs more than an order
+    finer than its buckets (meshoptimizer's sort is as coarse). `count`: 65537 zeros."""
     bits = hkey[:n].view(np.uint64)
-    order = np.arange(n, dtype=np.int32)
-    tmp = np.empty(n, dtype=np.int32)
-    for shift in (32, 48):
-        count = np.zeros(65537, dtype=np.int64)
-        for i in range(n):
-            count[((bits[i] >> np.uint64(shift)) & np.uint64(0xFFFF)) + 1] += 1
-        for i in range(65536):
-            count[i + 1] += count[i]
-        for i in range(n):
-            e = order[i]
-            digit = (bits[e] >> np.uint64(shift)) & np.uint64(0xFFFF)
-            tmp[count[digit]] = e
-            count[digit] += 1
-        order, tmp = tmp, order
-    for ids in (ea, eb, esa, esb):
-        for i in range(n):
-            tmp[i] = ids[order[i]]
-        ids[:n] = tmp
-    keys = np.empty(n)
+    shift = np.uint64(52 - mantissa_bits)
     for i in range(n):
-        keys[i] = hkey[order[i]]
-    hkey[:n] = keys
+        count[(bits[i] >> shift) + 1] += 1
+    for i in range(count.shape[0] - 1):
+        count[i + 1] += count[i]
+    for i in range(n):
+        digit = bits[i] >> shift
+        order[count[digit]] = i
+        count[digit] += 1
 
 
-@kernel
-def run_pass(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, tail, nxt, tri_pos, tri_wedge,
-             tri_alive, ref, stamp, mark, mark2, st, sf, hkey, ea, eb, esa, esb, n, link_ids, link_w,
-             target, max_error, goal, start, chunk, bound, limit):  # fmt: skip
+@loop_kernel
+def permute(order, n, values, tmp):
+    """values[:n] = values[order[:n]], through tmp."""
+    for i in range(n):
+        tmp[i] = values[order[i]]
+    for i in range(n):
+        values[i] = tmp[i]
+
+
+# candidates between one prefetch stage and the next. Measured on the 900k-triangle mesh: the pass took 10%
+# longer without the prefetches, and the same with a distance of 0, 2, 4 or 8: what helps is that a
+# collapse's scattered reads are all in flight at once, not how early they start
+_AHEAD = 4
+
+
+@inline_kernel
+def _prefetch_stage(stage, a, b, ok, pos, q, kind, vfirst, vcount, adj, tri_pos, ref, stamp):
+    """Start loading what a coming collapse of a-b will read, one level of indirection per stage, so that
+    each stage finds the indices it needs already in the cache: 3 the vertices' own data, 2 their corner
+    lists, 1 their triangles, 0 the triangles' other vertices. `ok`: the candidate is not stale."""
+    for v in (a, b):
+        if stage == 3:
+            prefetch(stamp, v)
+            prefetch(vfirst, v)
+            prefetch(vcount, v)
+            prefetch(pos, v)
+            prefetch(q, v)
+            prefetch(kind, v)
+        elif ok and stage == 2:
+            if vfirst[v] < adj.shape[0]:
+                prefetch(adj, vfirst[v])
+        elif ok:
+            for i in range(vfirst[v], vfirst[v] + min(vcount[v], 16)):
+                t = adj[i] // 3
+                if stage == 1:
+                    prefetch(tri_pos, 3 * t)
+                    prefetch(ref, t)
+                else:
+                    prefetch(pos, tri_pos[3 * t])
+                    prefetch(pos, tri_pos[3 * t + 1])
+                    prefetch(pos, tri_pos[3 * t + 2])
+
+
+@loop_kernel
+def run_pass(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, vfirst, adj, tri_pos, tri_wedge,
+             tri_alive, ref, stamp, mark, st, sf, hkey, ea, eb, esa, esb, n, link_ids, link_w,
+             target, max_error, goal, resume, chunk, bound, limit, scratch):  # fmt: skip
     """Sorted-pass strategy: perform the n ranked collapses (sorted by cost) in order, each vertex at most
     once per pass.
 
@@ -1049,17 +1114,11 @@ def run_pass(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, h
     which the target would be met had no collapse been skipped (the rest waits for the next pass, ranked
     with fresh costs).
     """
-    acc = np.zeros(9)
-    new_ids = np.zeros(max(link_ids.shape[1], 1), dtype=link_ids.dtype)
-    new_w = np.zeros(max(link_ids.shape[1], 1))
-    bufa = np.empty(_SCRATCH, dtype=np.int32)
-    bufb = np.empty(_SCRATCH, dtype=np.int32)
-    scratch = (acc, new_ids, new_w, bufa, bufb)
     edge_goal = goal // 2  # most collapses remove two triangles
     error_goal = bound * hkey[edge_goal] if edge_goal < n else np.inf
     removed = 0
     done = 0
-    for i in range(start, n):
+    for i in range(resume, n):
         if st[_LIVE] <= target:
             return n, removed  # the target is met
         if st[_PASS_REMOVED] + removed >= limit:
@@ -1068,13 +1127,22 @@ def run_pass(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, h
             return i, removed  # back to the driver for progress and cancel; it resumes at i
         if hkey[i] > error_goal and st[_PASS_REMOVED] + removed > goal // 6:
             return n, removed  # dearer collapses wait for the next pass and its fresh costs
+        for stage in range(4):
+            j = i + (stage + 1) * _AHEAD // 2
+            if j < n:
+                fresh = stage == 3 or (stamp[ea[j]] == esa[j] and stamp[eb[j]] == esb[j])
+                _prefetch_stage(
+                    stage, ea[j], eb[j], fresh, pos, q, kind, vfirst, vcount, adj, tri_pos, ref, stamp
+                )
         a = ea[i]
         b = eb[i]
+        if a < st[_SPAN_LO] or a >= st[_SPAN_HI] or b < st[_SPAN_LO] or b >= st[_SPAN_HI]:
+            continue  # the other thread's, or (one end in each span) a later pass's
         if stamp[a] != esa[i] or stamp[b] != esb[i]:
             continue  # an end already moved in this pass
         before = st[_LIVE]
-        d = _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, head, tail, nxt, tri_pos,
-                          tri_wedge, tri_alive, ref, stamp, mark, mark2, st, sf, link_ids, link_w, max_error,
+        d = _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, vfirst, adj, tri_pos,
+                          tri_wedge, tri_alive, ref, stamp, mark, st, sf, link_ids, link_w, max_error,
                           scratch)  # fmt: skip
         if d >= 0:
             removed += before - st[_LIVE]
@@ -1136,182 +1204,309 @@ def simplify_mesh(
     setup = weld_mesh(mesh)
     tri_pos, tri_wedge, wedge_vertex, positions, tri_source = setup
     triangles_in = len(tri_source)
-    lo = positions.min(axis=0) if len(positions) else np.zeros(3)
-    extent = float(np.max(np.ptp(positions, axis=0))) if len(positions) else 0.0
+    lo, hi = bounds(positions) if len(positions) else (np.zeros(3), np.zeros(3))
+    extent = float(np.max(hi - lo))
     extent = extent if extent > 0.0 else 1.0
     pos = (positions - lo) / extent  # unit extent: the regularisation and thresholds are scale-free
 
-    # attributes carried by wedges: uv and normal channels that vary; their cost weights
-    att, channels = wedge_attributes(mesh, wedge_vertex)
-    weights = {"uv": uv_weight, "normal": normal_weight}
-    scale = np.array([math.sqrt(max(weights[name], 0.0)) for name in channels], dtype=np.float64)
-    use_attr = bool(np.any(scale > 0.0))
-    links_ids, links_w = wedge_links(mesh, wedge_vertex)
     lap("weld")
-
-    # classify vertices on the welded topology
-    tri_alive = np.ones(triangles_in, dtype=np.bool_)
-    head, tail, nxt, vcount = build_corner_lists(tri_pos, len(pos))
-    kind, open_edge = classify_vertices(tri_pos, tri_wedge, head, nxt, vcount, len(pos))
-    flags = _vertex_flags(tri_pos, open_edge, mesh.material_ids[tri_source], len(pos))
-    lap("classify")
-
-    # quadrics, and each triangle's input orientation for the flip guard
-    p3 = pos[tri_pos.reshape(-1, 3)]
-    ref = np.ascontiguousarray(np.cross(p3[:, 1] - p3[:, 0], p3[:, 2] - p3[:, 0]))
-    q = np.zeros((len(pos), QN))
-    fill_face_quadrics(pos, tri_pos, tri_alive, q)
-    fill_edge_quadrics(pos, tri_pos, tri_alive, open_edge, border_weight, seam_weight, q)
-    aq = np.zeros((len(att) if use_attr else 1, AQ0 + 4 * att.shape[1]))
-    if use_attr:
-        fill_attribute_quadrics(pos, tri_pos, tri_wedge, tri_alive, att, scale, aq)
-    lap("quadrics")
-
-    # rank and collapse
     n = len(pos)
-    stamp = np.zeros(n, dtype=np.int32)
-    mark = np.zeros(n, dtype=np.int64)
-    mark2 = np.zeros(n, dtype=np.int64)
-    st = np.zeros(13, dtype=np.int64)
-    st[_LIVE] = triangles_in
-    sf = np.zeros(1)
-    capacity = 3 * triangles_in + 1024
-    hkey = np.empty(capacity)
-    hid = np.empty(capacity, dtype=np.int32)
-    ea = np.empty(capacity, dtype=np.int32)
-    eb = np.empty(capacity, dtype=np.int32)
-    esa = np.empty(capacity, dtype=np.int32)
-    esb = np.empty(capacity, dtype=np.int32)
-    max_error = np.inf if max_error_abs is None else max_error_abs / extent
-    target = max(int(target_triangles), 0)
-    wanted = max(triangles_in - target, 1)
-    chunk = max(2000, wanted // 64)
-    setup_time = time.perf_counter() - started
+    # with two cores, the setup's two independent halves and the ranking run on two threads
+    pool = ThreadPoolExecutor(1) if (os.cpu_count() or 1) > 1 and n >= PARALLEL_MIN else None
+    try:
+        tri_alive = np.ones(triangles_in, dtype=np.bool_)
 
-    def rank(heapify: bool) -> None:
-        rank_edges(pos, q, aq, att, scale, use_attr, normalize_cost, kind, flags, vcount, head, tail, nxt, tri_pos,
-                   tri_wedge, tri_alive, stamp, mark, st, hkey, hid, ea, eb, esa, esb, heapify)  # fmt: skip
-        st[_SINCE] = 0
+        def topology():  # classify vertices on the welded topology
+            head, _, nxt, corner_count = build_corner_lists(tri_pos, n)
+            kind, open_edge = classify_vertices(tri_pos, tri_wedge, head, nxt, corner_count, n)
+            return kind, open_edge, _vertex_flags(tri_pos, open_edge, mesh.material_ids[tri_source], n)
 
-    def report() -> None:
+        classified = pool.submit(topology) if pool is not None else None
+        # meanwhile what needs no topology: the attributes carried by wedges (uv and normal channels that
+        # vary) and their cost weights, face and attribute quadrics, each triangle's input orientation
+        att, channels = wedge_attributes(mesh, wedge_vertex)
+        weights = {"uv": uv_weight, "normal": normal_weight}
+        scale = np.array([math.sqrt(max(weights[name], 0.0)) for name in channels], dtype=np.float64)
+        use_attr = bool(np.any(scale > 0.0))
+        links_ids, links_w = wedge_links(mesh, wedge_vertex)
+        ref = _triangle_normals(pos, tri_pos)
+        q = np.zeros((n, QN))
+        fill_face_quadrics(pos, tri_pos, tri_alive, q)
+        aq = np.zeros((len(att) if use_attr else 1, AQ0 + 4 * att.shape[1]))
+        if use_attr:
+            fill_attribute_quadrics(pos, tri_pos, tri_wedge, tri_alive, att, scale, aq)
+        kind, open_edge, flags = classified.result() if classified is not None else topology()
+        fill_edge_quadrics(pos, tri_pos, tri_alive, open_edge, border_weight, seam_weight, q)
+        # corner lists: room for each collapse to write its merged list anew, rebuilt when full
+        vfirst = np.empty(n, dtype=np.int64)
+        vcount = np.empty(n, dtype=np.int32)
+        adj = np.empty(3 * len(tri_pos) + 1024, dtype=np.int32)
+        lap("setup")
+
+        # rank and collapse
+        stamp = np.zeros(n, dtype=np.int32)
+        mark = np.zeros(n, dtype=np.int64)
+        st = np.zeros(18, dtype=np.int64)
+        st[_LIVE] = triangles_in
+        sf = np.zeros(1)
+        capacity = 3 * triangles_in + 1024
+        hkey = np.empty(capacity)
+        hid = np.empty(capacity, dtype=np.int32)
+        ea = np.empty(capacity, dtype=np.int32)
+        eb = np.empty(capacity, dtype=np.int32)
+        esa = np.empty(capacity, dtype=np.int32)
+        esb = np.empty(capacity, dtype=np.int32)
+        max_error = np.inf if max_error_abs is None else max_error_abs / extent
+        target = max(int(target_triangles), 0)
+        wanted = max(triangles_in - target, 1)
+        chunk = max(2000, wanted // 64)
+        scratch = (
+            np.zeros(9),
+            np.zeros(max(links_ids.shape[1], 1), dtype=links_ids.dtype),
+            np.zeros(max(links_ids.shape[1], 1)),
+            np.empty(4096, dtype=np.int32),
+        )
+        side_scratch = tuple(np.empty_like(a) for a in scratch)
+        st[_ADJ_END] = 0
+        st[_ADJ_LIMIT] = len(adj)
+        st[_SPAN_HI] = n
+        _rebuild_adjacency(tri_pos, tri_alive, vfirst, vcount, adj, st)
+        setup_time = time.perf_counter() - started
+
+        # ranking runs in two spans of vertices at once; the second span writes into arrays of its own,
+        # appended after the first's, so the order is the same as in one thread
+        split = n // 2 if pool is not None else n
+        counters = np.zeros(3, dtype=np.int64)
+        ranked = stamp.copy()
+        if pool is not None:
+            side_mark = np.zeros(n, dtype=np.int64)
+            side_counters = np.zeros(3, dtype=np.int64)
+            side = [np.empty(capacity), *(np.empty(capacity, dtype=np.int32) for _ in range(4))]
+
+        def rank_spans(changed_only: bool, end: int) -> None:
+            common = (pos, q, aq, att, scale, use_attr, normalize_cost, kind, flags, vcount, vfirst, adj, tri_pos,
+                      tri_wedge, tri_alive, stamp, ranked, int(st[_RELAXED]))  # fmt: skip
+            if pool is not None:
+                future = pool.submit(rank_span, split, n, changed_only, *common, side_mark, side_counters, *side, 0,
+                                     np.zeros(9))  # fmt: skip
+            counters[0] = st[_TAG]  # mark's tags, which the heap's re-ranking shares
+            end = rank_span(
+                0, split, changed_only, *common, mark, counters, hkey, ea, eb, esa, esb, end, scratch[0]
+            )
+            st[_TAG] = counters[0]
+            if pool is not None:
+                extra = future.result()
+                if end + extra > capacity:
+                    counters[2] = 1
+                else:
+                    for target_array, side_array in zip((hkey, ea, eb, esa, esb), side, strict=True):
+                        target_array[end : end + extra] = side_array[:extra]
+                    end += extra
+                counters[1:] += side_counters[1:]
+                side_counters[1:] = 0
+            st[_HSIZE] = st[_POOL] = end
+            st[_REJ_RULE] += counters[1]
+            st[_OVERFLOW] = counters[2]
+            counters[1:] = 0
+            ranked[:] = stamp
+
+        order = np.empty(capacity, dtype=np.int32)
+        sort_tmp = (
+            np.empty(capacity),
+            np.empty(capacity, dtype=np.int32),
+            np.empty(capacity, dtype=np.int32),
+        )
+
+        def sort_candidates(count: int) -> None:
+            """Sort the first `count` candidates by cost, in place; the arrays move on two threads at once."""
+            sort_order(hkey, count, SORT_MANTISSA_BITS, np.zeros(1 << 16 | 1, dtype=np.int64), order)
+
+            def move(arrays) -> None:
+                for values in arrays:
+                    permute(order, count, values, sort_tmp[0] if values.dtype == np.float64 else sort_tmp[1])
+
+            if pool is None:
+                move((hkey, ea, eb, esa, esb))
+                return
+            future = pool.submit(move, (eb, esa, esb))
+            for values, tmp in ((hkey, sort_tmp[0]), (ea, sort_tmp[2])):
+                permute(order, count, values, tmp)
+            future.result()
+
+        def run_pass_in_two(count: int, goal: int, limit: int) -> None:
+            """One sorted pass on two threads, each over the collapses inside its own span of vertices
+            (the split moves from pass to pass, so that no neighbourhood waits long). The spans share no
+            triangle, wedge or vertex a collapse writes, so the result does not depend on timing."""
+            budget = min(limit, int(st[_LIVE]) - target)
+            split_at = int(n * (0.5 + 0.15 * (passes % 3 - 1)))
+            if len(adj) - st[_ADJ_END] < 20 * budget:
+                _rebuild_adjacency(tri_pos, tri_alive, vfirst, vcount, adj, st)
+            middle = int(st[_ADJ_END] + (len(adj) - st[_ADJ_END]) // 2)
+            live = int(st[_LIVE])
+            spans = []
+            for lo, hi, list_from, list_to, share in ((0, split_at, int(st[_ADJ_END]), middle, budget * split_at // n),
+                                                      (split_at, n, middle, len(adj), budget - budget * split_at // n)):  # fmt: skip
+                span_st = st.copy()
+                span_st[_SPAN_LO], span_st[_SPAN_HI] = lo, hi
+                span_st[_ADJ_END], span_st[_ADJ_LIMIT] = list_from, list_to
+                spans.append((span_st, share))
+            side_sf = sf.copy()
+
+            def span_pass(span_st, share, span_sf, span_scratch):
+                run_pass(pos, q, aq, att, scale, use_attr, normalize_cost, kind, flags, vcount, vfirst, adj, tri_pos,
+                         tri_wedge, tri_alive, ref, stamp, mark, span_st, span_sf, hkey, ea, eb, esa, esb, count,
+                         links_ids, links_w, live - share, max_error, goal, 0, count, PASS_BOUND, share,
+                         span_scratch)  # fmt: skip
+
+            future = pool.submit(span_pass, *spans[1], side_sf, side_scratch)
+            span_pass(*spans[0], sf, scratch)
+            future.result()
+            sf[0] = max(sf[0], side_sf[0])
+            for slot in (_DONE, _SINCE, _REJ_FLIP, _REJ_LINK, _REJ_ERROR, _REJ_RULE, _DEFERRED):
+                st[slot] += spans[0][0][slot] + spans[1][0][slot] - 2 * st[slot]
+            removed = 2 * live - spans[0][0][_LIVE] - spans[1][0][_LIVE]
+            st[_LIVE] = live - removed
+            st[_PASS_REMOVED] = removed
+            st[_ADJ_END] = spans[1][0][_ADJ_END]  # the second span's lists lie after the first's
+
+        def rank(heap: bool) -> None:
+            rank_spans(False, 0)
+            if heap:
+                heapify(hkey, hid, int(st[_HSIZE]))
+            st[_SINCE] = 0
+
+        def report() -> None:
+            if cancel is not None and cancel.is_set():
+                raise Cancelled("simplification cancelled")
+            if progress:
+                progress(min(max((triangles_in - st[_LIVE]) / wanted, 0.0), 1.0) * 0.999)
+
+        rejected = dict.fromkeys(("flip", "link", "rule", "error"), 0)
+
+        def tally() -> None:  # the counters tell why the last round stopped; the totals go to info
+            for name, slot in (
+                ("flip", _REJ_FLIP),
+                ("link", _REJ_LINK),
+                ("rule", _REJ_RULE),
+                ("error", _REJ_ERROR),
+            ):
+                rejected[name] += int(st[slot])
+                st[slot] = 0
+
+        def relax() -> bool:
+            """Loosen the vertex rules one level when nothing else can move; False when none is left.
+
+            1: seam ends and crossings (COMPLEX) move onto a neighbour whose wedges take theirs;
+            2: any vertex off its seam, across uv islands (corners keep a uv of their own island);
+            3: across material borders too. Open borders, non-manifold spots and the guards never relax.
+            """
+            if not relax_seams:
+                return False
+            live = _live_vertices(tri_pos, tri_alive, len(pos))
+            level = int(st[_RELAXED])
+            while level < _FREE_MATERIALS:
+                level += 1
+                if level == _COMPLEX_FREE and not np.any((kind == COMPLEX) & live):
+                    continue
+                if level == _FREE_MATERIALS and not np.any((flags & _MATERIAL_BORDER != 0) & live):
+                    continue
+                break
+            else:
+                return False
+            st[_RELAXED] = level
+            info_relaxed.append(int(st[_LIVE]))
+            levels.append((level, int(st[_LIVE])))
+            log.info(
+                "stuck at %d triangles on uv seams and material borders: relaxing to level %d",
+                st[_LIVE],
+                level,
+            )
+            return True
+
+        info_relaxed: list[int] = []
+        levels: list[tuple[int, int]] = []
+        full_rank = False
+        reason = "target reached"
+        passes = 0
+        if strategy == "heap":
+            rank(True)
+            rounds = 0
+            while True:
+                report()
+                status = run_collapses(pos, q, aq, att, scale, use_attr, normalize_cost, kind, flags, vcount, vfirst, adj,
+                                       tri_pos, tri_wedge, tri_alive, ref, stamp, mark, st, sf, hkey, hid, ea, eb,
+                                       esa, esb, links_ids, links_w, target, max_error, chunk, scratch)  # fmt: skip
+                if status == _TARGET:
+                    break  # the target is met
+                if status == _FULL:
+                    rank(True)  # the candidate pool ran out: rebuild it from the live edges
+                elif status == _EXHAUSTED:
+                    rounds += 1
+                    if (st[_SINCE] == 0 or rounds > 50) and relax():
+                        rounds = 0  # stuck on seams: let their ends and crossings move too
+                    elif st[_SINCE] == 0 or rounds > 50:
+                        reason = _why_stuck(
+                            st, max_error_abs is not None, _parts(tri_pos, tri_alive, len(pos))
+                        )
+                        break  # a full round of every remaining edge collapsed nothing
+                    tally()
+                    rank(True)  # collapses that were blocked may be allowed now that their neighbours moved
+        else:
+            while st[_LIVE] > target:
+                report()
+                tally()
+                lap("collapse")
+                if passes == 0 or full_rank or st[_OVERFLOW]:
+                    rank(False)
+                    full_rank = False
+                    lap("rank")
+                else:
+                    rank_spans(True, keep_unchanged(stamp, hkey, ea, eb, esa, esb, int(st[_HSIZE])))
+                    lap("rerank")
+                passes += 1
+                ranked_count = int(st[_HSIZE])
+                sort_candidates(ranked_count)
+                lap("sort")
+                goal = int(st[_LIVE]) - target
+                limit = max(int(goal * PASS_FRACTION), PASS_MIN)
+                st[_PASS_REMOVED] = 0
+                resume = 0
+                if pool is not None and st[_RELAXED] == 0 and goal >= PARALLEL_GOAL:
+                    run_pass_in_two(ranked_count, goal, limit)
+                    if st[_PASS_REMOVED] > 0:
+                        resume = ranked_count  # done; else the pass runs again in one thread
+                while resume < ranked_count:
+                    resume, removed = run_pass(pos, q, aq, att, scale, use_attr, normalize_cost, kind, flags, vcount, vfirst, adj,
+                                               tri_pos, tri_wedge, tri_alive, ref, stamp, mark, st, sf, hkey,
+                                              ea, eb, esa, esb, ranked_count, links_ids, links_w, target, max_error, goal,
+                                              resume, chunk, PASS_BOUND, limit, scratch)  # fmt: skip
+                    st[_PASS_REMOVED] += removed
+                    if resume < ranked_count:
+                        report()
+                if st[_PASS_REMOVED] == 0 and relax():
+                    full_rank = True  # stuck on seams: let their ends and crossings move too, ranked afresh
+                    continue
+                if st[_PASS_REMOVED] == 0:
+                    st[_REJ_RULE] = 0
+                    rank(False)  # counts every edge the vertex kinds rule out, for the reason
+                    reason = _why_stuck(st, max_error_abs is not None, _parts(tri_pos, tri_alive, len(pos)))
+                    break  # a pass over every remaining edge collapsed nothing
         if cancel is not None and cancel.is_set():
             raise Cancelled("simplification cancelled")
-        if progress:
-            progress(min(max((triangles_in - st[_LIVE]) / wanted, 0.0), 1.0) * 0.999)
+        tally()
+        lap("collapse")
 
-    rejected = dict.fromkeys(("flip", "link", "rule", "error"), 0)
+    finally:
+        if pool is not None:
+            pool.shutdown()
 
-    def tally() -> None:  # the counters tell why the last round stopped; the totals go to info
-        for name, slot in (
-            ("flip", _REJ_FLIP),
-            ("link", _REJ_LINK),
-            ("rule", _REJ_RULE),
-            ("error", _REJ_ERROR),
-        ):
-            rejected[name] += int(st[slot])
-            st[slot] = 0
-
-    def relax() -> bool:
-        """Loosen the vertex rules one level when nothing else can move; False when none is left.
-
-        1: seam ends and crossings (COMPLEX) move onto a neighbour whose wedges take theirs;
-        2: any vertex off its seam, across uv islands (corners keep a uv of their own island);
-        3: across material borders too. Open borders, non-manifold spots and the guards never relax.
-        """
-        if not relax_seams:
-            return False
-        live = head >= 0
-        level = int(st[_RELAXED])
-        while level < _FREE_MATERIALS:
-            level += 1
-            if level == _COMPLEX_FREE and not np.any((kind == COMPLEX) & live):
-                continue
-            if level == _FREE_MATERIALS and not np.any((flags & _MATERIAL_BORDER != 0) & live):
-                continue
-            break
-        else:
-            return False
-        st[_RELAXED] = level
-        info_relaxed.append(int(st[_LIVE]))
-        levels.append((level, int(st[_LIVE])))
-        log.info(
-            "stuck at %d triangles on uv seams and material borders: relaxing to level %d", st[_LIVE], level
-        )
-        return True
-
-    info_relaxed: list[int] = []
-    levels: list[tuple[int, int]] = []
-    full_rank = False
-    reason = "target reached"
-    passes = 0
-    if strategy == "heap":
-        rank(True)
-        rounds = 0
-        while True:
-            report()
-            status = run_collapses(pos, q, aq, att, scale, use_attr, normalize_cost, kind, flags, vcount, head, tail, nxt,
-                                   tri_pos, tri_wedge, tri_alive, ref, stamp, mark, mark2, st, sf, hkey, hid, ea, eb,
-                                   esa, esb, links_ids, links_w, target, max_error, chunk)  # fmt: skip
-            if status == _TARGET:
-                break  # the target is met
-            if status == _FULL:
-                rank(True)  # the candidate pool ran out: rebuild it from the live edges
-            elif status == _EXHAUSTED:
-                rounds += 1
-                if (st[_SINCE] == 0 or rounds > 50) and relax():
-                    rounds = 0  # stuck on seams: let their ends and crossings move too
-                elif st[_SINCE] == 0 or rounds > 50:
-                    reason = _why_stuck(st, max_error_abs is not None, _parts(tri_pos, tri_alive, len(pos)))
-                    break  # a full round of every remaining edge collapsed nothing
-                tally()
-                rank(True)  # collapses that were blocked may be allowed now that their neighbours moved
-    else:
-        while st[_LIVE] > target:
-            report()
-            tally()
-            lap("collapse")
-            if passes == 0 or full_rank:
-                rank(False)
-                ranked = stamp.copy()
-                full_rank = False
-                lap("rank")
-            else:
-                rerank_edges(pos, q, aq, att, scale, use_attr, normalize_cost, kind, flags, vcount, head, tail, nxt, tri_pos,
-                             tri_wedge, tri_alive, stamp, ranked, mark, st, hkey, hid, ea, eb, esa, esb)  # fmt: skip
-                lap("rerank")
-            passes += 1
-            ranked_count = int(st[_HSIZE])
-            sort_candidates(hkey, ea, eb, esa, esb, ranked_count)
-            lap("sort")
-            goal = int(st[_LIVE]) - target
-            limit = max(int(goal * PASS_FRACTION), PASS_MIN)
-            st[_PASS_REMOVED] = 0
-            start = 0
-            while start < ranked_count:
-                start, removed = run_pass(pos, q, aq, att, scale, use_attr, normalize_cost, kind, flags, vcount, head, tail,
-                                          nxt, tri_pos, tri_wedge, tri_alive, ref, stamp, mark, mark2, st, sf, hkey,
-                                          ea, eb, esa, esb, ranked_count, links_ids, links_w, target, max_error, goal,
-                                          start, chunk, PASS_BOUND, limit)  # fmt: skip
-                st[_PASS_REMOVED] += removed
-                if start < ranked_count:
-                    report()
-            if st[_PASS_REMOVED] == 0 and relax():
-                full_rank = True  # stuck on seams: let their ends and crossings move too, ranked afresh
-                continue
-            if st[_PASS_REMOVED] == 0:
-                st[_REJ_RULE] = 0
-                rank(False)  # counts every edge the vertex kinds rule out, for the reason
-                reason = _why_stuck(st, max_error_abs is not None, _parts(tri_pos, tri_alive, len(pos)))
-                break  # a pass over every remaining edge collapsed nothing
-    if cancel is not None and cancel.is_set():
-        raise Cancelled("simplification cancelled")
-    tally()
-    lap("collapse")
-
-    out, source = compact_mesh(mesh, pos * extent + lo, tri_pos, tri_wedge, tri_alive, tri_source, wedge_vertex, att,
-                   channels, links_ids, links_w)  # fmt: skip
+    out, source = compact_mesh(mesh, pos, tri_pos, tri_wedge, tri_alive, tri_source, wedge_vertex, att, channels,
+                               links_ids, links_w)  # fmt: skip
+    out.positions *= extent  # back to model units: only the vertices kept
+    out.positions += lo
     lap("compact")
     elapsed = time.perf_counter() - started
+    live = _live_vertices(tri_pos, tri_alive, len(pos))
     info = {
         "reason": reason,
         "triangles": out.triangle_count,
@@ -1326,12 +1521,19 @@ def simplify_mesh(
         "seconds": elapsed,
         "setup_seconds": setup_time,
         "timings": timings,
-        "locked_vertices": int(np.count_nonzero((kind == LOCKED) & (head >= 0))),
-        "complex_vertices": int(np.count_nonzero((kind == COMPLEX) & (head >= 0))),
+        "locked_vertices": int(np.count_nonzero((kind == LOCKED) & live)),
+        "complex_vertices": int(np.count_nonzero((kind == COMPLEX) & live)),
     }
     if progress:
         progress(1.0)
     return out, info
+
+
+def _live_vertices(tri_pos: np.ndarray, tri_alive: np.ndarray, n: int) -> np.ndarray:
+    """Which position vertices some live triangle still uses."""
+    live = np.zeros(n, dtype=np.bool_)
+    live[tri_pos.reshape(-1, 3)[tri_alive].reshape(-1)] = True
+    return live
 
 
 @kernel

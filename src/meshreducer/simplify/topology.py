@@ -32,26 +32,56 @@ OPEN_SEAM = 2
 def build_corner_lists(tri_pos, vertex_count):
     """Per position vertex, the linked list of its triangle corners, in increasing corner order."""
     nc = tri_pos.shape[0]
-    head = np.full(vertex_count, -1, dtype=np.int32)
-    tail = np.full(vertex_count, -1, dtype=np.int32)
-    nxt = np.full(nc, -1, dtype=np.int32)
-    count = np.zeros(vertex_count, dtype=np.int32)
+    # head, count and tail of a vertex side by side while building: one cache miss per corner, not three
+    record = np.empty((vertex_count, 4), dtype=np.int32)
+    for v in range(vertex_count):
+        record[v, 0] = -1
+        record[v, 1] = 0
+        record[v, 2] = -1
+    nxt = np.empty(nc, dtype=np.int32)
     for c in range(nc - 1, -1, -1):
         v = tri_pos[c]
-        if head[v] < 0:
-            tail[v] = c
-        nxt[c] = head[v]
-        head[v] = c
-        count[v] += 1
+        h = record[v, 0]
+        if h < 0:
+            record[v, 2] = c
+        nxt[c] = h
+        record[v, 0] = c
+        record[v, 1] += 1
+    head = np.empty(vertex_count, dtype=np.int32)
+    tail = np.empty(vertex_count, dtype=np.int32)
+    count = np.empty(vertex_count, dtype=np.int32)
+    for v in range(vertex_count):
+        head[v] = record[v, 0]
+        count[v] = record[v, 1]
+        tail[v] = record[v, 2]
     return head, tail, nxt, count
 
 
 @jit
-def _fan_root(parent, i):
-    while parent[i] != i:
-        parent[i] = parent[parent[i]]
-        i = parent[i]
-    return i
+def _one_fan(after, d, links):
+    """Whether the d triangles around a vertex form one fan, given `after[i]`, the triangle across the
+    edge that leaves the vertex in triangle i (or -1), when no two triangles have the same one.
+
+    Each triangle then has at most one triangle after it and one before it, so the triangles form
+    chains and cycles: one fan is one cycle of all d (a closed fan, d links) or one chain (d - 1)."""
+    if links == d:
+        i = after[0]
+        steps = 1
+        while i != 0:
+            i = after[i]
+            steps += 1
+        return steps == d
+    if links != d - 1:
+        return False
+    i = d * (d - 1) // 2  # the chain starts at the one triangle that is after none: the missing index
+    for j in range(d):
+        if after[j] >= 0:
+            i -= after[j]
+    steps = 1
+    while after[i] >= 0:
+        i = after[i]
+        steps += 1
+    return steps == d
 
 
 @jit
@@ -72,22 +102,21 @@ def classify_vertices(tri_pos, tri_wedge, head, nxt, count, vertex_count):
     wx = np.empty(maxdeg, dtype=np.int64)
     wy = np.empty(maxdeg, dtype=np.int64)
     cc = np.empty(maxdeg, dtype=np.int64)
-    parent = np.empty(maxdeg, dtype=np.int64)
+    after = np.empty(maxdeg, dtype=np.int64)  # the triangle across the edge v -> nx, or -1
     for v in range(vertex_count):
         d = 0
         c = head[v]
         while c >= 0:
-            t = c // 3
-            k = c - 3 * t
-            c1 = 3 * t + (k + 1) % 3
-            c2 = 3 * t + (k + 2) % 3
+            k = c % 3
+            c1 = c + 1 if k < 2 else c - 2
+            c2 = c - 1 if k > 0 else c + 2
             nx[d] = tri_pos[c1]
             ny[d] = tri_pos[c2]
             wv[d] = tri_wedge[c]
             wx[d] = tri_wedge[c1]
             wy[d] = tri_wedge[c2]
             cc[d] = c
-            parent[d] = d
+            after[d] = -1
             d += 1
             c = nxt[c]
         if d == 0:
@@ -95,50 +124,43 @@ def classify_vertices(tri_pos, tri_wedge, head, nxt, count, vertex_count):
         bad = False
         borders = 0
         seams = 0
+        links = 0
         for i in range(d):
             u = nx[i]  # edge v -> u, forward in triangle i
-            forward = 0
-            back = -1
+            w = ny[i]  # edge w -> v, backward in triangle i
+            forward = 0  # triangles with v -> u
+            back = -1  # the last with u -> v
             backs = 0
+            behind = 0  # triangles with v -> w
+            # counted without branches: the matches come in no pattern the processor could predict
             for j in range(d):
-                if nx[j] == u:
-                    forward += 1
-                if ny[j] == u:
-                    back = j
-                    backs += 1
+                forward += nx[j] == u
+                is_back = ny[j] == u
+                backs += is_back
+                back = j if is_back else back
+                behind += nx[j] == w
             if forward > 1 or backs > 1:
                 bad = True  # three triangles on one edge, or two with the same orientation
             elif backs == 0:
                 borders += 1
                 open_edge[cc[i]] = OPEN_BORDER
             else:
-                ri = _fan_root(parent, i)
-                rj = _fan_root(parent, back)
-                parent[max(ri, rj)] = min(ri, rj)
+                if back != i:  # (a triangle across its own edge would be no link, as in a union-find)
+                    after[i] = back
+                    links += 1
                 if wv[i] != wv[back] or wx[i] != wy[back]:
                     seams += 1
                     open_edge[cc[i]] = OPEN_SEAM
-        for i in range(d):  # edges u -> v that no triangle of v runs forward: borders seen from behind
-            u = ny[i]
-            forwards = 0
-            backs = 0
-            for j in range(d):
-                if nx[j] == u:
-                    forwards += 1
-                if ny[j] == u:
-                    backs += 1
-            if forwards == 0:
+            if behind == 0:  # an edge w -> v that no triangle of v runs forward: a border seen from behind
                 borders += 1
-                if backs > 1:
+                ahead = 0
+                for j in range(d):
+                    ahead += ny[j] == w
+                if ahead > 1:
                     bad = True
         if bad:
             continue
-        root = _fan_root(parent, 0)
-        one_fan = True
-        for i in range(1, d):
-            if _fan_root(parent, i) != root:
-                one_fan = False
-        if not one_fan:
+        if not _one_fan(after, d, links):
             continue  # two fans meet at one point (a bowtie)
         wedges = 1
         for i in range(1, d):
