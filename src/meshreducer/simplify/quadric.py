@@ -11,15 +11,22 @@ Based on:
   the ~75 degree flip test.
 
 Collapses are ordered by cost in one of two ways (option `strategy`):
-- "passes" (default, meshoptimizer's scheme): rank every edge, radix-sort, perform collapses in cost order,
-  each vertex at most once per pass, until the pass's error goal or its share (PASS_FRACTION) of the
-  triangles still to remove; the next pass re-evaluates only the edges whose ends changed. Measured on the 900k-triangle bunny to 2%: less than half the heap's time
-  (3.2 s vs 7.6 s CPU) and a lower Hausdorff distance (0.106% vs 0.129% of the diagonal, RMS equal).
+- "passes" (default, meshoptimizer's scheme): rank every edge, sort coarsely (one counting pass), perform
+  collapses in cost order, each vertex at most once per pass, until the pass's error goal or its share
+  (PASS_FRACTION) of the triangles still to remove; the next pass re-evaluates only the edges whose ends
+  changed. Measured on the 900k-triangle bunny to 2%: less than half the heap's time (3.2 s vs 7.6 s CPU)
+  and a lower Hausdorff distance (0.106% vs 0.129% of the diagonal, RMS equal).
 - "heap": a binary heap with lazy deletion (an entry remembers the stamps of its two vertices and is dropped
   when either changed), re-ranking the edges around each collapse: the strict greedy order.
-Either way the driver (`simplify_mesh`) runs named passes: weld -> build corner lists -> classify
-vertices -> fill quadrics -> rank edges -> collapse (progress and cancel between chunks) -> compact.
-Every collapse is re-evaluated and checked by the guards on the current mesh just before it is done.
+Either way the driver (`simplify_mesh`) runs named passes: weld -> classify vertices and fill quadrics ->
+rank edges -> collapse (progress and cancel between chunks) -> compact. Every collapse is re-evaluated and
+checked by the guards on the current mesh just before it is done.
+
+Each vertex's corners are a slice of one array (vfirst, vcount); a collapse writes the merged list of its
+survivor after all the others, and the array is rebuilt when full. On a big mesh with two cores the setup's
+two halves, the ranking (two spans of vertices) and the sorted passes run on two threads: in a pass each
+thread performs only the collapses whose whole neighbourhood lies in its span of vertex numbers, so the
+threads share nothing they write and the result is the same in every run; the split moves between passes.
 
 Cost of collapsing edge (s -> d) at position p with attributes a(u) = lerp(a_s, a_d, u):
   E = Qs(p) + Qd(p) + sum over wedge pairs (ws, wd) of (Aws + Awd)(p, a(u))
@@ -1283,12 +1290,14 @@ def simplify_mesh(
             side_counters = np.zeros(3, dtype=np.int64)
             side = [np.empty(capacity), *(np.empty(capacity, dtype=np.int32) for _ in range(4))]
 
-        def rank_spans(changed_only: bool, end: int) -> None:
+        def rank_spans(changed_only: bool) -> None:
             common = (pos, q, aq, att, scale, use_attr, normalize_cost, kind, flags, vcount, vfirst, adj, tri_pos,
                       tri_wedge, tri_alive, stamp, ranked, int(st[_RELAXED]))  # fmt: skip
             if pool is not None:
                 future = pool.submit(rank_span, split, n, changed_only, *common, side_mark, side_counters, *side, 0,
                                      np.zeros(9))  # fmt: skip
+            # re-ranking keeps the candidates whose ends did not move (while the second span starts)
+            end = keep_unchanged(stamp, hkey, ea, eb, esa, esb, int(st[_HSIZE])) if changed_only else 0
             counters[0] = st[_TAG]  # mark's tags, which the heap's re-ranking shares
             end = rank_span(
                 0, split, changed_only, *common, mark, counters, hkey, ea, eb, esa, esb, end, scratch[0]
@@ -1339,7 +1348,8 @@ def simplify_mesh(
             triangle, wedge or vertex a collapse writes, so the result does not depend on timing."""
             budget = min(limit, int(st[_LIVE]) - target)
             split_at = int(n * (0.5 + 0.15 * (passes % 3 - 1)))
-            if len(adj) - st[_ADJ_END] < 20 * budget:
+            # room for each span's merged lists: a collapse writes about 13 entries and removes 2 triangles
+            if len(adj) - st[_ADJ_END] < 8 * budget:
                 _rebuild_adjacency(tri_pos, tri_alive, vfirst, vcount, adj, st)
             middle = int(st[_ADJ_END] + (len(adj) - st[_ADJ_END]) // 2)
             live = int(st[_LIVE])
@@ -1370,7 +1380,7 @@ def simplify_mesh(
             st[_ADJ_END] = spans[1][0][_ADJ_END]  # the second span's lists lie after the first's
 
         def rank(heap: bool) -> None:
-            rank_spans(False, 0)
+            rank_spans(False)
             if heap:
                 heapify(hkey, hid, int(st[_HSIZE]))
             st[_SINCE] = 0
@@ -1461,7 +1471,7 @@ def simplify_mesh(
                     full_rank = False
                     lap("rank")
                 else:
-                    rank_spans(True, keep_unchanged(stamp, hkey, ea, eb, esa, esb, int(st[_HSIZE])))
+                    rank_spans(True)
                     lap("rerank")
                 passes += 1
                 ranked_count = int(st[_HSIZE])
