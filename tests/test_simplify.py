@@ -149,10 +149,27 @@ def triangle_normals(positions: np.ndarray, tris: np.ndarray) -> np.ndarray:
     return n / np.linalg.norm(n, axis=1, keepdims=True)
 
 
+def use_two_threads(monkeypatch) -> None:
+    """Make simplify_mesh take its two-thread path, which it keeps for big meshes, on a small one."""
+    from meshreducer.simplify import quadric
+
+    monkeypatch.setattr(quadric, "PARALLEL_MIN", 0)
+    monkeypatch.setattr(quadric, "PARALLEL_LIVE", 1000)  # the first four fifths of the way, as on a big mesh
+    monkeypatch.setattr(quadric, "PARALLEL_GOAL", 20)
+    monkeypatch.setattr(quadric, "_cores", lambda: 2)
+
+
+@pytest.fixture(params=["one thread", "two threads"])
+def threads(request, monkeypatch):
+    if request.param == "two threads":
+        use_two_threads(monkeypatch)
+    return request.param
+
+
 # ---------------------------------------------------------------- topology and geometry
 
 
-def test_closed_sphere_stays_closed_with_its_euler_characteristic():
+def test_closed_sphere_stays_closed_with_its_euler_characteristic(threads):
     sphere = icosphere(4)  # 5120 triangles
     out = simplify(Model(sphere), ratio=0.05).mesh
     _, counts = edges_of(welded(out))
@@ -199,7 +216,7 @@ def test_open_border_of_a_grid_stays_on_the_square():
 
 
 @pytest.mark.parametrize("target", [77, 12])
-def test_textured_cube_keeps_every_corner_uv_inside_its_own_island(target):
+def test_textured_cube_keeps_every_corner_uv_inside_its_own_island(target, threads):
     cube, face_normals = textured_cube(8)
     assert cube.unique_position_count() == 6 * 81 - 12 * 9 + 8  # seams share positions
     out = simplify(Model(cube), triangles=target).mesh
@@ -213,7 +230,7 @@ def test_textured_cube_keeps_every_corner_uv_inside_its_own_island(target):
     assert np.all(np.abs(out.positions).max(axis=1) == pytest.approx(0.5))  # on the cube's surface
 
 
-def test_material_border_acts_like_a_seam_and_material_ids_follow_triangles():
+def test_material_border_acts_like_a_seam_and_material_ids_follow_triangles(threads):
     mesh = grid(16, materials_split=True)
     mesh.positions[:, 2] = 0.05 * np.sin(5 * mesh.positions[:, 0]) * np.cos(4 * mesh.positions[:, 1])
     out = simplify(Model(mesh, [Material("left"), Material("right")]), ratio=0.1).mesh
@@ -236,7 +253,7 @@ def test_tetrahedron_cannot_be_reduced_and_says_why(caplog):
 
 
 @pytest.mark.parametrize("target", [1000, 501, 100, 37])
-def test_triangle_target_is_met_within_two(target):
+def test_triangle_target_is_met_within_two(target, threads):
     out = simplify(Model(icosphere(4)), triangles=target).mesh
     assert abs(out.triangle_count - target) <= 2
 
@@ -249,7 +266,7 @@ def test_unused_vertices_are_removed():
 # ---------------------------------------------------------------- skinning and model
 
 
-def test_skinned_cylinder_keeps_weights_summing_to_one_and_valid_bones():
+def test_skinned_cylinder_keeps_weights_summing_to_one_and_valid_bones(threads):
     model = skinned_cylinder()
     out = simplify(model, ratio=0.2)
     mesh = out.mesh
@@ -511,9 +528,7 @@ def test_a_model_of_many_pieces_stops_above_an_unreachable_target_and_says_why(c
 def test_two_threads_give_one_answer_and_keep_the_guarantees(monkeypatch):
     from meshreducer.simplify import quadric
 
-    monkeypatch.setattr(quadric, "PARALLEL_MIN", 0)  # the sphere is far below the sizes that use threads
-    monkeypatch.setattr(quadric, "PARALLEL_GOAL", 100)
-    monkeypatch.setattr(quadric.os, "cpu_count", lambda: 2)
+    use_two_threads(monkeypatch)
     mesh = icosphere(4)
     out, _ = quadric.simplify_mesh(mesh, 300)
     again, _ = quadric.simplify_mesh(mesh, 300)
@@ -522,7 +537,7 @@ def test_two_threads_give_one_answer_and_keep_the_guarantees(monkeypatch):
     assert euler(out) == euler(mesh) == 2
     _, counts = edges_of(welded(out))
     assert np.all(counts == 2)  # closed: no border edge appeared
-    monkeypatch.setattr(quadric.os, "cpu_count", lambda: 1)
+    monkeypatch.setattr(quadric, "_cores", lambda: 1)
     alone, _ = quadric.simplify_mesh(mesh, 300)
     assert not np.array_equal(alone.positions, out.positions)  # the two-thread path did run
 

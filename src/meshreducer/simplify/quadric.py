@@ -90,9 +90,12 @@ PASS_MIN = 1000
 # the pass 8% faster and 4 bits 4% slower, but 2 bits cost the bunny 30% in Hausdorff distance
 SORT_MANTISSA_BITS = 3  # see sort_order
 PARALLEL_MIN = 50_000  # vertices; below, ranking in one thread
-PARALLEL_GOAL = (
-    20_000  # triangles still to remove; below, collapsing in one thread (to meet the target exactly)
-)
+# collapsing in two threads while this many triangles are left and at least PARALLEL_GOAL of them still to go
+# (the last ones in one thread, to meet the target exactly): a thread leaves the collapses whose
+# neighbourhood crosses into the other's span for a later pass, a band that widens as the mesh gets coarse
+# (a sphere taken to 5% in two threads throughout came out 4% fatter)
+PARALLEL_LIVE = 100_000
+PARALLEL_GOAL = 20_000
 REGULARIZE = 1e-4  # pull toward the edge midpoint along directions the quadric leaves free
 
 # relaxation levels (st[_RELAXED]) taken in turn while the target is out of reach
@@ -860,18 +863,19 @@ def _try_collapse(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags
     arrays in one tuple: Python passes longer calls as *args, which numba cannot inline.)
     """
     acc, new_ids, new_w, around = scratch
+    lo = st[_SPAN_LO]
+    hi = st[_SPAN_HI]
+    beside = lo > 0 or hi < vfirst.shape[0]  # another thread works beside this one, in another span
     if st[_ADJ_END] + vcount[a] + vcount[b] > st[_ADJ_LIMIT]:
-        if st[_ADJ_LIMIT] < adj.shape[0]:
-            st[_DEFERRED] += 1  # a span's share of the free list space is used up: a later pass does it
+        if beside:
+            st[_DEFERRED] += 1  # the span's share of the free list space is used up: a later pass does it
             return -1
         _rebuild_adjacency(tri_pos, tri_alive, vfirst, vcount, adj, st)  # room for the merged list
     bufa = _gather(a, vfirst, adj, vcount, tri_alive)
     bufb = _gather(b, vfirst, adj, vcount, tri_alive)
     na = bufa.shape[0]
     nb = bufb.shape[0]
-    lo = st[_SPAN_LO]
-    hi = st[_SPAN_HI]
-    if lo > 0 or hi < vfirst.shape[0]:  # another thread works beside this one: stay inside the span
+    if beside:  # stay inside the span
         for side in range(2):
             buf = bufa if side == 0 else bufb
             for i in range(buf.shape[0]):
@@ -1219,7 +1223,7 @@ def simplify_mesh(
     lap("weld")
     n = len(pos)
     # with two cores, the setup's two independent halves and the ranking run on two threads
-    pool = ThreadPoolExecutor(1) if (os.cpu_count() or 1) > 1 and n >= PARALLEL_MIN else None
+    pool = ThreadPoolExecutor(1) if _cores() > 1 and n >= PARALLEL_MIN else None
     try:
         tri_alive = np.ones(triangles_in, dtype=np.bool_)
 
@@ -1481,7 +1485,12 @@ def simplify_mesh(
                 limit = max(int(goal * PASS_FRACTION), PASS_MIN)
                 st[_PASS_REMOVED] = 0
                 resume = 0
-                if pool is not None and st[_RELAXED] == 0 and goal >= PARALLEL_GOAL:
+                if (
+                    pool is not None
+                    and st[_RELAXED] == 0
+                    and goal >= PARALLEL_GOAL
+                    and st[_LIVE] >= PARALLEL_LIVE
+                ):
                     run_pass_in_two(ranked_count, goal, limit)
                     if st[_PASS_REMOVED] > 0:
                         resume = ranked_count  # done; else the pass runs again in one thread
@@ -1537,6 +1546,13 @@ def simplify_mesh(
     if progress:
         progress(1.0)
     return out, info
+
+
+def _cores() -> int:
+    """The cores this process may run on (a container or `taskset` may allow fewer than the machine has)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
 
 
 def _live_vertices(tri_pos: np.ndarray, tri_alive: np.ndarray, n: int) -> np.ndarray:
