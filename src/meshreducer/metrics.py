@@ -23,7 +23,8 @@ LEAF_SIZE = 4  # triangles per leaf of the hierarchy
 
 @jit
 def point_triangle_distance2(p, a, b, c):
-    """Squared distance from point p to triangle abc (each a length-3 array); exact, also for slivers."""
+    """Squared distance from point p to triangle abc (each a length-3 array); exact, except that a sliver
+    thinner than a millionth of a radian counts as the segments of its edges."""
     return _pt_tri2(p[0], p[1], p[2], a[0], a[1], a[2], b[0], b[1], b[2], c[0], c[1], c[2])
 
 
@@ -32,6 +33,17 @@ def _pt_tri2(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     # scalars, not array views: a view costs a reference count, which was most of the query time
     abx, aby, abz = bx - ax, by - ay, bz - az
     acx, acy, acz = cx - ax, cy - ay, cz - az
+    nx, ny, nz = aby * acz - abz * acy, abz * acx - abx * acz, abx * acy - aby * acx
+    # a triangle whose corners are on a line (to a millionth of a radian): the nearest of its three edges.
+    # The region tests below assume a true triangle; on a line their rounding noise can pick a wrong region
+    if nx * nx + ny * ny + nz * nz <= 1e-12 * (abx * abx + aby * aby + abz * abz) * (
+        acx * acx + acy * acy + acz * acz
+    ):
+        return min(
+            _segment2(px, py, pz, ax, ay, az, bx, by, bz),
+            _segment2(px, py, pz, bx, by, bz, cx, cy, cz),
+            _segment2(px, py, pz, cx, cy, cz, ax, ay, az),
+        )
     apx, apy, apz = px - ax, py - ay, pz - az
     d1 = abx * apx + aby * apy + abz * apz
     d2 = acx * apx + acy * apy + acz * apz
@@ -60,12 +72,6 @@ def _pt_tri2(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
         w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
         return _dist2(px, py, pz, bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz))
     denom = va + vb + vc
-    if denom <= 0.0:  # a degenerate triangle (a segment or a point) that slipped past the region tests
-        return min(
-            _segment2(px, py, pz, ax, ay, az, bx, by, bz),
-            _segment2(px, py, pz, bx, by, bz, cx, cy, cz),
-            _segment2(px, py, pz, cx, cy, cz, ax, ay, az),
-        )
     v = vb / denom
     w = vc / denom
     return _dist2(px, py, pz, ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w)
