@@ -267,7 +267,7 @@ def test_unused_vertices_are_removed():
 
 
 def test_skinned_cylinder_keeps_weights_summing_to_one_and_valid_bones(threads):
-    model = skinned_cylinder()
+    model = skinned_cylinder(rings=80)  # 2,560 triangles: enough for the two-thread path to run
     out = simplify(model, ratio=0.2)
     mesh = out.mesh
     assert mesh.triangle_count < model.mesh.triangle_count // 4
