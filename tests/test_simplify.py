@@ -217,8 +217,9 @@ def test_open_border_of_a_grid_stays_on_the_square():
 
 @pytest.mark.parametrize("target", [77, 12])
 def test_textured_cube_keeps_every_corner_uv_inside_its_own_island(target, threads):
-    cube, face_normals = textured_cube(8)
-    assert cube.unique_position_count() == 6 * 81 - 12 * 9 + 8  # seams share positions
+    n = 16  # 3,072 triangles: enough for the two-thread path to run
+    cube, face_normals = textured_cube(n)
+    assert cube.unique_position_count() == 6 * (n + 1) ** 2 - 12 * (n + 1) + 8  # seams share positions
     out = simplify(Model(cube), triangles=target).mesh
     assert abs(out.triangle_count - target) <= 2  # seams slide along the cube's edges down to its corners
     normals = triangle_normals(out.positions, out.triangles)
@@ -231,7 +232,7 @@ def test_textured_cube_keeps_every_corner_uv_inside_its_own_island(target, threa
 
 
 def test_material_border_acts_like_a_seam_and_material_ids_follow_triangles(threads):
-    mesh = grid(16, materials_split=True)
+    mesh = grid(40, materials_split=True)  # 3,200 triangles: enough for the two-thread path to run
     mesh.positions[:, 2] = 0.05 * np.sin(5 * mesh.positions[:, 0]) * np.cos(4 * mesh.positions[:, 1])
     out = simplify(Model(mesh, [Material("left"), Material("right")]), ratio=0.1).mesh
     centre_x = out.positions[out.triangles].mean(axis=1)[:, 0]
