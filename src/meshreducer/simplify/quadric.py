@@ -1114,6 +1114,11 @@ def _prefetch_stage(stage, a, b, ok, pos, q, kind, vfirst, vcount, adj, tri_pos,
                     prefetch(pos, tri_pos[3 * t + 2])
 
 
+@inline_kernel
+def _in_span(a, b, st):
+    return st[_SPAN_LO] <= a < st[_SPAN_HI] and st[_SPAN_LO] <= b < st[_SPAN_HI]
+
+
 @loop_kernel
 def run_pass(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, vfirst, adj, tri_pos, tri_wedge,
              tri_alive, ref, stamp, mark, st, sf, hkey, ea, eb, esa, esb, n, link_ids, link_w,
@@ -1140,14 +1145,14 @@ def run_pass(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, v
             return n, removed  # dearer collapses wait for the next pass and its fresh costs
         for stage in range(4):
             j = i + (stage + 1) * _AHEAD // 2
-            if j < n:
+            if j < n and _in_span(ea[j], eb[j], st):  # the other span's lists are the other thread's to write
                 fresh = stage == 3 or (stamp[ea[j]] == esa[j] and stamp[eb[j]] == esb[j])
                 _prefetch_stage(
                     stage, ea[j], eb[j], fresh, pos, q, kind, vfirst, vcount, adj, tri_pos, ref, stamp
                 )
         a = ea[i]
         b = eb[i]
-        if a < st[_SPAN_LO] or a >= st[_SPAN_HI] or b < st[_SPAN_LO] or b >= st[_SPAN_HI]:
+        if not _in_span(a, b, st):
             continue  # the other thread's, or (one end in each span) a later pass's
         if stamp[a] != esa[i] or stamp[b] != esb[i]:
             continue  # an end already moved in this pass
