@@ -27,9 +27,9 @@ def _make_prefetch():
     def prefetch(typingctx, array, index):
         """Start loading the cache line of array[index] (its row, for a 2-D array) without waiting for it.
 
-        The collapse loop reads candidates in cost order, which is random in memory: nearly every read of
-        a vertex's data misses the cache, and a collapse is too long for the processor to run ahead to
-        the next one's reads by itself."""
+        The collapse loop reads candidates in cost order, which is random in memory, and a collapse's
+        reads depend on one another (vertex, then its corner list, then its triangles): prefetching them
+        level by level puts them in flight together."""
         if not isinstance(array, types.Array) or not isinstance(index, types.Integer):
             return None
 

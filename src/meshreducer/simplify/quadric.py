@@ -86,8 +86,8 @@ FLIP_COS = 0.25  # a triangle whose normal turns by more than ~75 degrees counts
 PASS_BOUND = 1.5
 PASS_FRACTION = 0.4
 PASS_MIN = 1000
-# the sort keeps 3 bits of each cost's mantissa (buckets 9% wide): on the 900k-triangle mesh 2 bits made
-# the pass 8% faster and 4 bits 4% slower, but 2 bits cost the bunny 30% in Hausdorff distance
+# the sort keeps 3 bits of each cost's mantissa (buckets 9% wide): the 900k-triangle mesh to 2% took 1.58 s
+# with 3 bits, 1.50 s with 2 and 1.62 s with 4, but 2 bits made the bunny's Hausdorff distance 30% worse
 SORT_MANTISSA_BITS = 3  # see sort_order
 PARALLEL_MIN = 50_000  # vertices; below, ranking in one thread
 # collapsing in two threads while this many triangles are left and at least PARALLEL_GOAL of them still to go
@@ -633,7 +633,8 @@ def _heap_push(hkey, hid, size, key, ident):
 
 
 @inline_kernel
-def _add_candidate(a, b, cost, st, hkey, hid, ea, eb, esa, esb, stamp, sift):
+def _push_candidate(a, b, cost, st, hkey, hid, ea, eb, esa, esb, stamp):
+    """Add edge a-b to the heap strategy's pool and heap."""
     e = st[_POOL]
     if e >= ea.shape[0]:
         st[_OVERFLOW] = 1  # the caller re-ranks every edge, which brings this one back
@@ -643,11 +644,7 @@ def _add_candidate(a, b, cost, st, hkey, hid, ea, eb, esa, esb, stamp, sift):
     eb[e] = b
     esa[e] = stamp[a]
     esb[e] = stamp[b]
-    if sift:
-        _heap_push(hkey, hid, st[_HSIZE], cost, e)
-    else:
-        hkey[st[_HSIZE]] = cost
-        hid[st[_HSIZE]] = e
+    _heap_push(hkey, hid, st[_HSIZE], cost, e)
     st[_HSIZE] += 1
 
 
@@ -1047,7 +1044,7 @@ def run_collapses(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcou
                         if not r2[0]:
                             continue
                         cost = r2[1]
-                    _add_candidate(d, v, cost, st, hkey, hid, ea, eb, esa, esb, stamp, True)
+                    _push_candidate(d, v, cost, st, hkey, hid, ea, eb, esa, esb, stamp)
     return _TARGET
 
 
@@ -1267,7 +1264,7 @@ def simplify_mesh(
         sf = np.zeros(1)
         capacity = 3 * triangles_in + 1024
         hkey = np.empty(capacity)
-        hid = np.empty(capacity, dtype=np.int32)
+        hid = np.empty(capacity if strategy == "heap" else 1, dtype=np.int32)  # heap order, for the heap only
         ea = np.empty(capacity, dtype=np.int32)
         eb = np.empty(capacity, dtype=np.int32)
         esa = np.empty(capacity, dtype=np.int32)
@@ -1363,10 +1360,11 @@ def simplify_mesh(
             middle = int(st[_ADJ_END] + (len(adj) - st[_ADJ_END]) // 2)
             live = int(st[_LIVE])
             spans = []
-            for lo, hi, list_from, list_to, share in ((0, split_at, int(st[_ADJ_END]), middle, budget * split_at // n),
-                                                      (split_at, n, middle, len(adj), budget - budget * split_at // n)):  # fmt: skip
+            first_share = budget * split_at // n
+            for first, last, list_from, list_to, share in ((0, split_at, int(st[_ADJ_END]), middle, first_share),
+                                                           (split_at, n, middle, len(adj), budget - first_share)):  # fmt: skip
                 span_st = st.copy()
-                span_st[_SPAN_LO], span_st[_SPAN_HI] = lo, hi
+                span_st[_SPAN_LO], span_st[_SPAN_HI] = first, last
                 span_st[_ADJ_END], span_st[_ADJ_LIMIT] = list_from, list_to
                 spans.append((span_st, share))
             side_sf = sf.copy()
