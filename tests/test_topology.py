@@ -17,8 +17,8 @@ from meshreducer.simplify.topology import (
     OPEN_BORDER,
     OPEN_SEAM,
     SEAM,
-    build_corner_lists,
     classify_vertices,
+    fill_corner_lists,
 )
 
 
@@ -26,8 +26,17 @@ def classify(tri_pos, tri_wedge=None, n=None):
     tri_pos = np.asarray(tri_pos, dtype=np.int32).reshape(-1)
     tri_wedge = tri_pos.copy() if tri_wedge is None else np.asarray(tri_wedge, dtype=np.int32).reshape(-1)
     n = int(tri_pos.max()) + 1 if n is None else n
-    head, _, nxt, count = build_corner_lists(tri_pos, n)
-    return classify_vertices(tri_pos, tri_wedge, head, nxt, count, n)
+    vfirst, count, adj, _ = corner_lists(tri_pos, n)
+    return classify_vertices(tri_pos, tri_wedge, vfirst, count, adj, n)
+
+
+def corner_lists(tri_pos, n, alive=None):
+    alive = np.ones(len(tri_pos) // 3, dtype=np.bool_) if alive is None else alive
+    vfirst = np.empty(n, dtype=np.int64)
+    count = np.empty(n, dtype=np.int32)
+    adj = np.full(len(tri_pos) + 5, -7, dtype=np.int32)
+    end = fill_corner_lists(tri_pos, alive, vfirst, count, adj)
+    return vfirst, count, adj, end
 
 
 def reference_classify(tri_pos, tri_wedge, n):
@@ -93,16 +102,22 @@ OCTAHEDRON = [[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 1], [5, 2, 1], [5, 3, 2], 
 
 def test_corner_lists_hold_each_vertex_corners_in_increasing_order():
     tri_pos = np.array(TETRAHEDRON, dtype=np.int32).reshape(-1)
-    head, tail, nxt, count = build_corner_lists(tri_pos, 6)  # vertices 4 and 5 are unused
+    vfirst, count, adj, end = corner_lists(tri_pos, 6)  # vertices 4 and 5 are unused
     for v in range(4):
-        corners, c = [], head[v]
-        while c >= 0:
-            corners.append(int(c))
-            c = nxt[c]
+        corners = adj[vfirst[v] : vfirst[v] + count[v]].tolist()
         assert corners == np.flatnonzero(tri_pos == v).tolist()
-        assert tail[v] == corners[-1] and count[v] == 3
-    assert head[4:].tolist() == tail[4:].tolist() == [-1, -1] and count[4:].tolist() == [0, 0]
-    assert [a.dtype for a in (head, tail, nxt, count)] == [np.int32] * 4
+    assert count.tolist() == [3, 3, 3, 3, 0, 0] and end == 12
+    assert np.all(adj[end:] == -7)  # nothing written past the lists
+
+
+def test_corner_lists_leave_out_dead_triangles():
+    tri_pos = np.array(TETRAHEDRON, dtype=np.int32).reshape(-1)
+    alive = np.array([True, False, True, True])
+    vfirst, count, adj, end = corner_lists(tri_pos, 4, alive)
+    for v in range(4):
+        corners = adj[vfirst[v] : vfirst[v] + count[v]].tolist()
+        assert corners == [c for c in np.flatnonzero(tri_pos == v) if alive[c // 3]]
+    assert count.tolist() == [2, 2, 3, 2] and end == 9
 
 
 def test_closed_tetrahedron_is_manifold_everywhere():

@@ -58,8 +58,8 @@ from .topology import (
     MANIFOLD,
     OPEN_BORDER,
     SEAM,
-    build_corner_lists,
     classify_vertices,
+    fill_corner_lists,
 )
 from .wedges import compact_mesh, wedge_attributes, wedge_links, weld_mesh
 from .weights import blend_links
@@ -725,23 +725,8 @@ def heapify(hkey, hid, n):
 
 @loop_kernel
 def _rebuild_adjacency(tri_pos, tri_alive, vfirst, vcount, adj, st):
-    """Every vertex's live corners, in corner order, one list after another from the start of adj."""
-    for v in range(vcount.shape[0]):
-        vcount[v] = 0
-    for c in range(tri_pos.shape[0]):
-        if tri_alive[c // 3]:
-            vcount[tri_pos[c]] += 1
-    total = 0
-    for v in range(vcount.shape[0]):
-        vfirst[v] = total
-        total += vcount[v]
-        vcount[v] = 0
-    for c in range(tri_pos.shape[0]):
-        if tri_alive[c // 3]:
-            v = tri_pos[c]
-            adj[vfirst[v] + vcount[v]] = c
-            vcount[v] += 1
-    st[_ADJ_END] = total
+    """Refill the corner lists from the start of adj, dropping the space of old lists and dead corners."""
+    st[_ADJ_END] = fill_corner_lists(tri_pos, tri_alive, vfirst, vcount, adj)
 
 
 @inline_kernel
@@ -1229,10 +1214,15 @@ def simplify_mesh(
     try:
         tri_alive = np.ones(triangles_in, dtype=np.bool_)
 
-        def topology():  # classify vertices on the welded topology
-            head, _, nxt, corner_count = build_corner_lists(tri_pos, n)
-            kind, open_edge = classify_vertices(tri_pos, tri_wedge, head, nxt, corner_count, n)
-            return kind, open_edge, _vertex_flags(tri_pos, open_edge, mesh.material_ids[tri_source], n)
+        # corner lists, with room for each collapse to write its merged list anew (refilled when full)
+        vfirst = np.empty(n, dtype=np.int64)
+        vcount = np.empty(n, dtype=np.int32)
+        adj = np.empty(3 * len(tri_pos) + 1024, dtype=np.int32)
+
+        def topology():  # the corner lists, and the vertex kinds they give
+            end = fill_corner_lists(tri_pos, tri_alive, vfirst, vcount, adj)
+            kind, open_edge = classify_vertices(tri_pos, tri_wedge, vfirst, vcount, adj, n)
+            return end, kind, open_edge, _vertex_flags(tri_pos, open_edge, mesh.material_ids[tri_source], n)
 
         classified = pool.submit(topology) if pool is not None else None
         # meanwhile what needs no topology: the attributes carried by wedges (uv and normal channels that
@@ -1248,12 +1238,8 @@ def simplify_mesh(
         aq = np.zeros((len(att) if use_attr else 1, AQ0 + 4 * att.shape[1]))
         if use_attr:
             fill_attribute_quadrics(pos, tri_pos, tri_wedge, tri_alive, att, scale, aq)
-        kind, open_edge, flags = classified.result() if classified is not None else topology()
+        lists_end, kind, open_edge, flags = classified.result() if classified is not None else topology()
         fill_edge_quadrics(pos, tri_pos, tri_alive, open_edge, border_weight, seam_weight, q)
-        # corner lists: room for each collapse to write its merged list anew, rebuilt when full
-        vfirst = np.empty(n, dtype=np.int64)
-        vcount = np.empty(n, dtype=np.int32)
-        adj = np.empty(3 * len(tri_pos) + 1024, dtype=np.int32)
         lap("setup")
 
         # rank and collapse
@@ -1280,10 +1266,9 @@ def simplify_mesh(
             np.empty(4096, dtype=np.int32),
         )
         side_scratch = tuple(np.empty_like(a) for a in scratch)
-        st[_ADJ_END] = 0
+        st[_ADJ_END] = lists_end
         st[_ADJ_LIMIT] = len(adj)
         st[_SPAN_HI] = n
-        _rebuild_adjacency(tri_pos, tri_alive, vfirst, vcount, adj, st)
         setup_time = time.perf_counter() - started
 
         # ranking runs in two spans of vertices at once; the second span writes into arrays of its own,

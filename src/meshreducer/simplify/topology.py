@@ -5,9 +5,10 @@ split further by material so that material borders behave like uv seams); a *pos
 distinct position, shared by the wedges of a seam. Topology (borders, the link condition, flips) is
 judged on position vertices; attributes live on wedges.
 
-Adjacency is a linked list of triangle corners per position vertex (corner c = 3 * triangle + k):
-`head[v]`, `tail[v]`, `next_corner[c]`. Merging two vertices splices two lists in O(1); corners of
-dead triangles are unlinked lazily by whoever walks the list.
+Adjacency is a list of triangle corners per position vertex (corner c = 3 * triangle + k), each a slice
+of one array: `adj[vfirst[v] : vfirst[v] + vcount[v]]`. The simplifier writes a merged list after all the
+others and refills the array when it is full; corners of dead triangles are dropped lazily by whoever
+walks a list.
 """
 
 from __future__ import annotations
@@ -29,32 +30,26 @@ OPEN_SEAM = 2
 
 
 @jit
-def build_corner_lists(tri_pos, vertex_count):
-    """Per position vertex, the linked list of its triangle corners, in increasing corner order."""
-    nc = tri_pos.shape[0]
-    # head, count and tail of a vertex side by side while building: one cache miss per corner, not three
-    record = np.empty((vertex_count, 4), dtype=np.int32)
-    for v in range(vertex_count):
-        record[v, 0] = -1
-        record[v, 1] = 0
-        record[v, 2] = -1
-    nxt = np.empty(nc, dtype=np.int32)
-    for c in range(nc - 1, -1, -1):
-        v = tri_pos[c]
-        h = record[v, 0]
-        if h < 0:
-            record[v, 2] = c
-        nxt[c] = h
-        record[v, 0] = c
-        record[v, 1] += 1
-    head = np.empty(vertex_count, dtype=np.int32)
-    tail = np.empty(vertex_count, dtype=np.int32)
-    count = np.empty(vertex_count, dtype=np.int32)
-    for v in range(vertex_count):
-        head[v] = record[v, 0]
-        count[v] = record[v, 1]
-        tail[v] = record[v, 2]
-    return head, tail, nxt, count
+def fill_corner_lists(tri_pos, tri_alive, vfirst, vcount, adj):
+    """Every position vertex's live corners, in increasing corner order, one list after another from the
+    start of `adj` (at least as long as tri_pos); returns where the lists end. Allocates nothing, so the
+    simplifier's collapse loop can call it to make room."""
+    for v in range(vcount.shape[0]):
+        vcount[v] = 0
+    for c in range(tri_pos.shape[0]):
+        if tri_alive[c // 3]:
+            vcount[tri_pos[c]] += 1
+    total = 0
+    for v in range(vcount.shape[0]):
+        vfirst[v] = total
+        total += vcount[v]
+        vcount[v] = 0
+    for c in range(tri_pos.shape[0]):
+        if tri_alive[c // 3]:
+            v = tri_pos[c]
+            adj[vfirst[v] + vcount[v]] = c
+            vcount[v] += 1
+    return total
 
 
 @jit
@@ -85,7 +80,7 @@ def _one_fan(after, d, links):
 
 
 @jit
-def classify_vertices(tri_pos, tri_wedge, head, nxt, count, vertex_count):
+def classify_vertices(tri_pos, tri_wedge, vfirst, count, adj, vertex_count):
     """Kind of every position vertex, and per corner what the edge corner -> next corner is.
 
     `open_edge[c]` is OPEN_BORDER for an edge with one triangle, OPEN_SEAM for one with two whose
@@ -105,8 +100,8 @@ def classify_vertices(tri_pos, tri_wedge, head, nxt, count, vertex_count):
     after = np.empty(maxdeg, dtype=np.int64)  # the triangle across the edge v -> nx, or -1
     for v in range(vertex_count):
         d = 0
-        c = head[v]
-        while c >= 0:
+        for i in range(vfirst[v], vfirst[v] + count[v]):
+            c = adj[i]
             k = c % 3
             c1 = c + 1 if k < 2 else c - 2
             c2 = c - 1 if k > 0 else c + 2
@@ -118,7 +113,6 @@ def classify_vertices(tri_pos, tri_wedge, head, nxt, count, vertex_count):
             cc[d] = c
             after[d] = -1
             d += 1
-            c = nxt[c]
         if d == 0:
             continue
         bad = False
