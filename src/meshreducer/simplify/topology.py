@@ -1,4 +1,4 @@
-"""Connectivity for edge-collapse simplification: welding, corner lists, vertex kinds.
+"""Connectivity for edge-collapse simplification: corner lists and vertex kinds.
 
 Two levels of vertices. A *wedge* is one Mesh vertex (a distinct position + normal + uv + skin links,
 split further by material so that material borders behave like uv seams); a *position vertex* is a
