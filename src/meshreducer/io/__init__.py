@@ -2,6 +2,7 @@
 
 Each format module offers ``read(path) -> Model`` and ``write(model, path, **options)``; this module
 adds the one table of formats and the checks every format shares (missing file, unknown extension).
+Warnings that repeat while one file is read or written are collapsed into one line (`_logging`).
 """
 
 from __future__ import annotations
@@ -10,9 +11,10 @@ from collections.abc import Callable, Iterable
 from os import PathLike
 from pathlib import Path
 
+from .._logging import collapse_repeats, summarised
 from ..errors import MeshFormatError
 from ..model import Animation, Model
-from . import obj, smd
+from . import mtl, obj, smd
 
 Reader = Callable[[Path], Model]
 Writer = Callable[..., None]
@@ -21,6 +23,9 @@ FORMATS: dict[str, tuple[str, Reader, Writer]] = {
     ".obj": ("obj", obj.read, obj.write),
     ".smd": ("smd", smd.read, smd.write),
 }
+
+for _module in (obj, mtl, smd):
+    collapse_repeats(_module.log)
 
 
 def _format(path: Path) -> tuple[str, Reader, Writer]:
@@ -42,7 +47,8 @@ def load(path: str | PathLike[str], animations: Iterable[str | PathLike[str]] = 
     """Read a model; attach animation SMDs to its skeleton, matching bones by name."""
     p = Path(path)
     _, reader, _ = _format(p)
-    model = reader(_existing(p))
+    with summarised(p):
+        model = reader(_existing(p))
     anims = [load_animation(a) for a in animations]
     if anims:
         model.add_animations(anims)
@@ -54,11 +60,13 @@ def load_animation(path: str | PathLike[str]) -> Animation:
     p = Path(path)
     if p.suffix.lower() != ".smd":
         raise MeshFormatError("animations are read from .smd files", p)
-    return smd.read_animation(_existing(p))
+    with summarised(p):
+        return smd.read_animation(_existing(p))
 
 
 def save(model: Model, path: str | PathLike[str], **options) -> None:
     """Write `model`; the format comes from the extension. The write is atomic (temporary file + rename)."""
     p = Path(path)
     _, _, writer = _format(p)
-    writer(model, p, **options)
+    with summarised(p):
+        writer(model, p, **options)

@@ -15,6 +15,7 @@ import re
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
+from .._logging import more_hint
 from ..model import Material
 
 log = logging.getLogger(__name__)
@@ -148,7 +149,8 @@ def _find_file(name: str, folders: Iterable[Path]) -> Path | None:
 def read_mtl(path: Path, search_folders: Sequence[Path] = ()) -> list[Material]:
     """Materials of an MTL file, in file order. Problems with the file are warnings, never errors: a
     model whose materials cannot be read is still a model. Textures are looked up next to the MTL file,
-    then in `search_folders`."""
+    then in `search_folders`; the caller reports those not found (`log_missing_textures`), once per
+    model rather than once per texture."""
     try:
         raw = Path(path).read_bytes()
     except OSError as exc:
@@ -215,14 +217,32 @@ def read_mtl(path: Path, search_folders: Sequence[Path] = ()) -> list[Material]:
             continue
         material.texture_name = entry[1]
         material.texture = find_file(entry[1], folders)
-        if material.texture is None:
-            log.warning(
-                "%s: texture %r of material %r not found; the material keeps its colour",
-                path,
-                entry[1],
-                material.name,
-            )
     return list(materials.values())
+
+
+def log_missing_textures(where: object, materials: Sequence[tuple[Material, Path]]) -> None:
+    """Say which textures of `materials` (each with the MTL file it comes from) were not found: one
+    warning naming it when one is missing, else one warning with the count and the first name, the
+    list going to INFO."""
+    textured = [(m, library) for m, library in materials if m.texture_name]
+    missing = [(m, library) for m, library in textured if m.texture is None]
+    if not missing:
+        return
+    message = "%s: texture %r of material %r not found; the material keeps its colour"
+    if len(missing) == 1:
+        m, library = missing[0]
+        log.warning(message, library, m.texture_name, m.name)
+        return
+    for m, library in missing:
+        log.info(message, library, m.texture_name, m.name)
+    log.warning(
+        "%s: %d of %d textures not found (first: %s)%s",
+        where,
+        len(missing),
+        len(textured),
+        missing[0][0].texture_name,
+        more_hint(log),
+    )
 
 
 def _finite(x: float) -> bool:

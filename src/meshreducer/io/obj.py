@@ -31,7 +31,7 @@ from ..geometry import vertex_normals
 from ..model import Material, Mesh, Model
 from . import _objscan as scan
 from ._atomic import atomic_write
-from .mtl import decode_text, find_file, format_mtl, read_mtl, texture_reference
+from .mtl import decode_text, find_file, format_mtl, log_missing_textures, read_mtl, texture_reference
 
 log = logging.getLogger(__name__)
 
@@ -280,7 +280,7 @@ def _split_library_names(path: Path, rest: str) -> list[str]:
 
 
 def _read_libraries(path: Path, libraries: Sequence[tuple[int, str]]) -> list[Material]:
-    materials: dict[str, Material] = {}
+    materials: dict[str, tuple[Material, Path]] = {}  # name -> (material, its library)
     for line, rest in libraries:
         for name in _split_library_names(path, rest):
             found = find_file(name, [path.parent])
@@ -288,8 +288,9 @@ def _read_libraries(path: Path, libraries: Sequence[tuple[int, str]]) -> list[Ma
                 log.warning("%s:%d: material library %r not found", path, line, name)
                 continue
             for material in read_mtl(found, [path.parent]):
-                materials[material.name] = material
-    return list(materials.values())
+                materials[material.name] = (material, found)
+    log_missing_textures(path, list(materials.values()))
+    return [material for material, _ in materials.values()]
 
 
 def _material_ids(
