@@ -131,6 +131,14 @@ def test_long_and_exponent_numbers_read_exactly(tmp_path):
     assert m.mesh.uvs[0, 0] == 0.30000000000000004
 
 
+def test_long_numbers_in_an_animation_smd_read_exactly(tmp_path):
+    # An animation SMD has no vertex rows: the exact re-read of long numbers once indexed them anyway.
+    text = 'version 1\nnodes\n0 "a" -1\nend\nskeleton\ntime 0\n0 5.87830476005991e-17 0 0 0 0 0\nend\n'
+    path = put(tmp_path, text)
+    assert smd.read(path).skeleton.translations[0, 0] == 5.87830476005991e-17
+    assert smd.read_animation(path).translations[0, 0, 0] == 5.87830476005991e-17
+
+
 def test_many_links_and_many_long_numbers(tmp_path):
     # More links than the file has lines and more long numbers than the kernel's first buffers hold.
     links = " 12" + " 0 0.125 1 0.125 2 0.25" * 4  # bones 0, 1, 2 four times each: merged

@@ -811,8 +811,9 @@ class _Scan:
         flat = np.fromstring(text, sep=" ")
         vertex = kind == 0
         nlinks = np.maximum(self.v_nlinks, 0)
-        vrow = np.where(vertex, row, 0)
-        tokens = np.where(vertex, np.where(self.v_nlinks[vrow] >= 0, 10 + 2 * nlinks[vrow], 9), 7)
+        tokens = np.full(len(kind), 7)  # a skeleton line: bone x y z rx ry rz
+        vrow = row[vertex]  # indexed only where there are vertices: an animation SMD has none
+        tokens[vertex] = np.where(self.v_nlinks[vrow] >= 0, 10 + 2 * nlinks[vrow], 9)
         if len(flat) != tokens.sum():  # numpy refused a number the kernel accepted
             raise MeshFormatError("unreadable number", self.path, None)
         first = np.cumsum(tokens) - tokens
