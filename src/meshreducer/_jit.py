@@ -2,15 +2,77 @@
 
 Kernels are compiled once and cached on disk (`cache=True`); set ``NUMBA_DISABLE_JIT=1`` to run the
 same kernels as plain Python, which tests can use to compare.
+
+Numba keeps the cache beside the sources (``__pycache__``) and, where that folder is read-only (an
+installed package of another user), in the user's cache folder (``$XDG_CACHE_HOME/numba``, else
+``~/.cache/numba``); ``NUMBA_CACHE_DIR`` overrides both. Where none of them can be written (a user
+with no home, a read-only container), numba refuses to define a cached kernel at all; we then cache in
+a folder of this user's under the temporary directory instead (`_cache_fallback`).
+
+A kernel missing from the cache is compiled on first use, which takes seconds. Each such compile is
+logged to the ``meshreducer.kernels`` logger (INFO ``compiling NAME`` when it starts, DEBUG
+``compiled NAME in S s`` when it ends; nested kernels are part of their caller), so that a front end
+can say what the wait is for.
 """
 
 from __future__ import annotations
 
 import functools
+import logging
+import os
+import tempfile
+import time
+from pathlib import Path
 
 import numba
+from numba.core import caching, event
+
+log = logging.getLogger(__name__)
+compile_log = logging.getLogger("meshreducer.kernels")
+
+
+def _cache_fallback() -> None:
+    """Point numba at a private folder under the temporary directory when it finds no cache folder
+    it can write for this package (it would raise on the first ``cache=True`` kernel)."""
+    try:
+        caching.FunctionCache(_cache_fallback)  # numba's own search, for a function of this package
+        return
+    except RuntimeError:
+        pass
+    folder = Path(tempfile.gettempdir()) / f"meshreducer-kernels-{os.getuid()}"
+    folder.mkdir(mode=0o700, exist_ok=True)
+    numba.config.CACHE_DIR = str(folder)
+    log.info("no writable kernel cache beside the package or in the user's cache folder; using %s", folder)
+
+
+_cache_fallback()
 
 jit = functools.partial(numba.njit, cache=True, nogil=True)
+
+
+class _CompileLog(event.Listener):
+    """Logs the outermost compile of each of our kernels (a cache miss: loads from the cache send no
+    event). numba compiles under one lock, so one stack serves every thread."""
+
+    def __init__(self) -> None:
+        self._started: list[tuple[str, float]] = []
+
+    def on_start(self, ev: event.Event) -> None:
+        function = ev.data["dispatcher"].py_func
+        name = f"{function.__module__}.{function.__qualname__}"
+        if not self._started and name.startswith("meshreducer."):
+            compile_log.info("compiling %s", name.removeprefix("meshreducer."))
+        self._started.append((name, time.perf_counter()))
+
+    def on_end(self, ev: event.Event) -> None:
+        name, started = self._started.pop()
+        if not self._started and name.startswith("meshreducer."):
+            compile_log.debug(
+                "compiled %s in %.1f s", name.removeprefix("meshreducer."), time.perf_counter() - started
+            )
+
+
+event.register("numba:compile", _CompileLog())
 
 
 def _prefetch_python(array, index):

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import logging
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -26,35 +27,109 @@ log = logging.getLogger("meshreducer")
 
 
 class Progress:
-    """A one-line progress bar on stderr: ``reducing [########----------]  41%``."""
+    """The progress bar of one stage of work on stderr (tqdm: percentage, elapsed time, ETA).
 
-    width = 30
+    Hidden with --quiet and when stderr is not a terminal, where \r-redrawn bars would only litter a
+    log; the summary line says what was done.
+    """
 
     def __init__(self, quiet: bool = False, stream=None):
         self.stream = stream or sys.stderr
         self.enabled = not quiet and self.stream.isatty()
-        self.label = ""
-        self._last = -1
+        self._bar = None
 
     def stage(self, label: str) -> Callable[[float], None]:
-        self.label = label
-        self._last = -1
-        self(0.0)
+        self.close()
+        if self.enabled:
+            from tqdm import tqdm
+
+            self._bar = tqdm(
+                total=100,
+                desc=f"{label:<9}",
+                file=self.stream,
+                leave=False,
+                bar_format="{desc} {percentage:3.0f}%|{bar:30}| {elapsed}<{remaining}",
+            )
         return self
 
     def __call__(self, fraction: float) -> None:
-        if not self.enabled:
+        if self._bar is not None:
+            self._bar.n = round(max(0.0, min(1.0, fraction)) * 100, 1)
+            self._bar.refresh()
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+
+class KernelNotice(logging.Handler):
+    """Says once on stderr that a first run is compiling kernels, and how far it has got.
+
+    The library logs each compile to ``meshreducer.kernels`` (see `meshreducer._jit`); this turns those
+    records into one opening line, a live line on a terminal (kernels compiled, time, the one under
+    way) and one closing line, so that a first run is never a silent minute.
+    """
+
+    def __init__(self, stream=None):
+        super().__init__(logging.DEBUG)
+        self.stream = stream or sys.stderr
+        self.started: float | None = None
+        self.compiled = 0
+        self._bar = None
+        self._ticker: threading.Timer | None = None
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if self.started is None:
+            self.started = time.perf_counter()
+            self._say(
+                "meshreducer: first run: compiling the kernels this command needs "
+                "(once; later runs load them from the cache)"
+            )
+            if self.stream.isatty():
+                from tqdm import tqdm
+
+                self._bar = tqdm(
+                    desc="kernels", unit=" compiled", file=self.stream, leave=False, miniters=1,
+                    bar_format="{desc}: {n} compiled, {elapsed}{postfix}",
+                )  # fmt: skip
+                self._tick()
+        if record.levelno == logging.INFO:  # a compile starts
+            if self._bar is not None:
+                self._bar.set_postfix_str(str(record.args[0]) if record.args else "", refresh=True)
+        else:
+            self.compiled += 1
+            if self._bar is not None:
+                self._bar.update(1)
+
+    def _say(self, line: str) -> None:
+        """A line above any progress bars on screen (tqdm redraws them below it)."""
+        from tqdm import tqdm
+
+        tqdm.write(line, file=self.stream)
+
+    def _tick(self) -> None:
+        """Redraw the live line every half second: one kernel can take ten seconds to compile."""
+        if self._bar is None:
             return
-        pct = int(max(0.0, min(1.0, fraction)) * 100)
-        if pct == self._last:
+        self._bar.refresh()
+        self._ticker = threading.Timer(0.5, self._tick)
+        self._ticker.daemon = True
+        self._ticker.start()
+
+    def finish(self) -> None:
+        if self.started is None:
             return
-        self._last = pct
-        filled = pct * self.width // 100
-        bar = "#" * filled + "-" * (self.width - filled)
-        self.stream.write(f"\r{self.label:<10} [{bar}] {pct:3d}%")
-        if pct == 100:
-            self.stream.write("\n")
-        self.stream.flush()
+        bar, self._bar = self._bar, None
+        if self._ticker is not None:
+            self._ticker.cancel()
+        if bar is not None:
+            bar.close()
+        self._say(
+            f"meshreducer: compiled {self.compiled} kernels in {time.perf_counter() - self.started:.0f} s"
+        )
+        self.started = None
+        self.compiled = 0
 
 
 def _fail(message: str) -> None:
@@ -66,6 +141,11 @@ class _Group(click.Group):
     """Turns the library's user-facing errors into one line and exit status 2."""
 
     def invoke(self, ctx):
+        notice = KernelNotice()
+        kernels = logging.getLogger("meshreducer.kernels")
+        kernels.addHandler(notice)
+        kernels.setLevel(logging.DEBUG)
+        kernels.propagate = False  # the notice says it; the DEBUG lines must not reach the -v handler
         try:
             return super().invoke(ctx)
         except (MeshFormatError, SimplifyError) as e:
@@ -75,6 +155,10 @@ class _Group(click.Group):
         except OSError as e:
             where = f"{e.filename}: " if getattr(e, "filename", None) else ""
             _fail(f"{where}{e.strerror or e}")
+        finally:
+            notice.finish()
+            kernels.removeHandler(notice)
+            kernels.propagate = True
 
 
 def _load(path: str, animations: tuple[str, ...] = ()) -> Model:
@@ -312,7 +396,7 @@ def reduce(
     bar(1.0)
     bar.stage("saving")
     _save(reduced, dst, smd_flavor)
-    bar(1.0)
+    bar.close()
     elapsed = time.perf_counter() - started
     if quiet:
         return

@@ -1,0 +1,159 @@
+"""The kernel cache as users meet it: an installed package they cannot write, a first run that says
+what it is doing, later runs that load instead of compiling."""
+
+from __future__ import annotations
+
+import io
+import json
+import logging
+import os
+import shutil
+import stat
+import subprocess
+import sys
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from meshreducer.cli import KernelNotice
+
+PACKAGE = Path(__import__("meshreducer").__file__).parent
+
+# One small kernel, called in a fresh process; prints where numba found it and whether it compiled.
+PROBE = """
+import json, logging, sys
+import numpy as np
+logging.basicConfig(level=logging.DEBUG, stream=sys.stderr, format="%(name)s %(message)s")
+import meshreducer
+from meshreducer import _pose_kernels as k
+assert k.bone_depths(np.array([-1, 0, 1])).tolist() == [0, 1, 2]
+print(json.dumps({
+    "package": meshreducer.__file__,
+    "hits": sum(k.bone_depths.stats.cache_hits.values()),
+    "misses": sum(k.bone_depths.stats.cache_misses.values()),
+}))
+"""
+
+
+def _other_user() -> list[str]:
+    """How to run a command as a user who cannot write the copied package: `nobody` when we are root
+    (root writes through any mode bits), ourselves otherwise (the copy is made read-only)."""
+    if os.geteuid() != 0:
+        return []
+    setpriv = shutil.which("setpriv")
+    if setpriv is None:
+        pytest.fail("running as root needs util-linux's setpriv to test as another user")
+    return [setpriv, "--reuid=nobody", "--regid=nogroup", "--clear-groups"]
+
+
+def _owned_by_runner(path: Path) -> Path:
+    path.mkdir(parents=True, exist_ok=True)
+    if os.geteuid() == 0:
+        os.chown(path, 65534, 65534)
+    return path
+
+
+@pytest.fixture
+def installed() -> Iterator[Path]:
+    """A read-only copy of the package, as a non-editable install of another user leaves it."""
+    top = Path(tempfile.mkdtemp(prefix="meshreducer-ro-"))
+    top.chmod(0o755)  # mkdtemp's 0700 would keep the other user out altogether
+    site = top / "site-packages"
+    shutil.copytree(PACKAGE, site / "meshreducer", ignore=shutil.ignore_patterns("__pycache__"))
+    for p in [site, *site.rglob("*")]:
+        mode = p.stat().st_mode & ~(stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH)
+        p.chmod(mode | stat.S_IRUSR | stat.S_IRGRP | stat.S_IROTH)
+    try:
+        yield top
+    finally:
+        for p in [site, *site.rglob("*")]:
+            p.chmod(p.stat().st_mode | stat.S_IWUSR)
+        shutil.rmtree(top)
+
+
+def _probe(top: Path, home: Path) -> dict:
+    env = {
+        "PATH": os.environ.get("PATH", "/usr/bin:/bin"),
+        "HOME": str(home),
+        "TMPDIR": str(_owned_by_runner(top / "tmp")),
+        "PYTHONPATH": str(top / "site-packages"),
+        "PYTHONDONTWRITEBYTECODE": "1",
+    }
+    proc = subprocess.run(
+        [*_other_user(), sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    facts = json.loads(proc.stdout.splitlines()[-1])
+    facts["stderr"] = proc.stderr
+    assert Path(facts["package"]).is_relative_to(top), "the probe must run the read-only copy"
+    return facts
+
+
+def test_a_read_only_install_caches_its_kernels_in_the_users_cache_folder(installed):
+    home = _owned_by_runner(installed / "home")
+    first = _probe(installed, home)
+    second = _probe(installed, home)
+    assert (first["misses"], first["hits"]) == (1, 0)
+    assert (second["misses"], second["hits"]) == (0, 1), "the second run compiled again"
+    cached = list((home / ".cache" / "numba").rglob("*.nbi"))
+    assert any("bone_depths" in p.name for p in cached), cached
+    assert not list((installed / "site-packages").rglob("__pycache__")), "wrote into the installed package"
+
+
+def test_with_no_writable_cache_folder_the_kernels_are_cached_in_a_private_temporary_one(installed):
+    home = installed / "no-such-home"  # as for a service account: nothing of the user's can be written
+    first = _probe(installed, home)
+    second = _probe(installed, home)
+    assert (first["misses"], second["misses"], second["hits"]) == (1, 0, 1)
+    private = [p for p in (installed / "tmp").iterdir() if p.name.startswith("meshreducer-kernels-")]
+    assert len(private) == 1 and stat.S_IMODE(private[0].stat().st_mode) == 0o700
+    assert "using " + str(private[0]) in first["stderr"]
+
+
+def test_a_compile_is_logged_once_with_its_kernel_and_a_cache_load_is_not(tmp_path):
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    runs = [
+        subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, timeout=300)
+        for _ in range(2)
+    ]
+    compiling = [
+        [line for line in r.stderr.splitlines() if line.startswith("meshreducer.kernels")] for r in runs
+    ]
+    assert compiling[0][0] == "meshreducer.kernels compiling _pose_kernels.bone_depths"
+    assert compiling[0][1].startswith("meshreducer.kernels compiled _pose_kernels.bone_depths in ")
+    assert len(compiling[0]) == 2, "nested compiles belong to their caller"
+    assert compiling[1] == []
+
+
+def _record(level: int, message: str, name: str) -> logging.LogRecord:
+    return logging.LogRecord("meshreducer.kernels", level, __file__, 0, message, (name,), None)
+
+
+class _Terminal(io.StringIO):
+    def __init__(self, tty: bool):
+        super().__init__()
+        self.tty = tty
+
+    def isatty(self) -> bool:
+        return self.tty
+
+
+@pytest.mark.parametrize("tty", [False, True])
+def test_the_cli_says_once_that_it_compiles_and_when_it_is_done(tty):
+    stream = _Terminal(tty)
+    notice = KernelNotice(stream)
+    notice.finish()
+    assert stream.getvalue() == "", "no compile, no word"
+    for name in ("io.smd._scan", "simplify.quadric.run_pass"):
+        notice.emit(_record(logging.INFO, "compiling %s", name))
+        notice.emit(_record(logging.DEBUG, "compiled %s in 1.0 s", name))
+    notice.finish()
+    text = stream.getvalue()
+    assert text.count("first run: compiling the kernels") == 1
+    assert "compiled 2 kernels in" in text.splitlines()[-1]
+    if tty:
+        assert "simplify.quadric.run_pass" in text, "the live line names the kernel under way"
+    else:
+        assert "\r" not in text and len(text.splitlines()) == 2, "a log gets two clean lines"
