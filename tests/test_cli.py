@@ -195,3 +195,38 @@ def test_obj_to_smd_names_materials_after_their_textures(tmp_path):
     model = meshreducer.load(out)
     assert [m.name for m in model.materials] == ["Brick Wall.png"]
     assert model.materials[0].texture == out.parent / "Brick Wall.png"
+
+
+def test_demo_makes_the_samples_lods_with_no_file_of_the_user(tmp_path, gl_context):
+    from PIL import Image
+
+    out = tmp_path / "demo"
+    code, stdout, err = run("demo", "-o", out, "-q")
+    assert code == 0, err
+    reference = meshreducer.load(out / "creature.smd", animations=[out / "creature_walk.smd"])
+    full = reference.mesh.triangle_count
+    table = {line.split()[0]: line.split() for line in stdout.splitlines() if line.startswith("LOD")}
+    assert list(table) == ["LOD0", "LOD1", "LOD2", "LOD3"]
+    for level, ratio in ((1, 0.5), (2, 0.25), (3, 0.1)):
+        lod = meshreducer.load(out / f"creature_lod{level}.smd", animations=[out / "creature_walk.smd"])
+        triangles = lod.mesh.triangle_count
+        assert abs(triangles - ratio * full) <= 0.01 * full
+        assert table[f"LOD{level}"][2] == f"{triangles:,}"
+        assert table[f"LOD{level}"][-1] == f"creature_lod{level}.smd"
+        assert [m.name for m in lod.materials] == [m.name for m in reference.materials]
+        np.testing.assert_allclose(lod.mesh.bone_weights.sum(axis=1), 1.0, atol=1e-5)
+        lod.skin("creature_walk", frame=20)  # the walk plays on every LOD
+    hausdorff = [float(table[f"LOD{i}"][6].rstrip("%")) for i in (1, 2, 3)]  # after "0.31 s"
+    assert hausdorff == sorted(hausdorff) and 0 < hausdorff[0] < 1, "errors rise with the level"
+    with Image.open(out / "creature_lods.png") as strip:
+        assert strip.size == (4 * 480, 2 * 210)
+        lit = np.asarray(strip.convert("L"))[:210].reshape(210, 4, 480).transpose(1, 0, 2)
+        assert all((panel > 80).mean() > 0.02 for panel in lit), "every panel shows the creature"
+    assert "creature_lods.png" in stdout and "meshreducer view" in stdout
+
+
+def test_demo_does_not_write_into_a_folder_that_holds_files(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    code, _, err = run("demo", "-o", tmp_path, "-q")
+    assert code == 2 and "already holds files" in err and "--force" in err
+    assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]

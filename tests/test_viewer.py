@@ -520,3 +520,48 @@ def test_run_opens_the_file_from_the_command_line(qapp, corpus, monkeypatch, mes
     goblin = corpus / "source-goblin"
     assert run(goblin / "Goblin_Reference.smd", [goblin / "Goblin_Anim.smd"]) == 0
     assert seen == {"triangles": GOBLIN_TRIANGLES, "animation": "Goblin_Anim"} and messages == []
+
+
+def test_run_with_no_file_opens_the_sample_walking(qapp, monkeypatch, messages, tmp_path):
+    from PySide6.QtCore import QTimer
+
+    from meshreducer import sample
+    from meshreducer.app import run
+    from meshreducer.app.main_window import MainWindow
+
+    monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path))  # where Qt's AppDataLocation lies on Linux
+    seen = {}
+
+    def look_and_close():
+        windows = [w for w in qapp.topLevelWidgets() if isinstance(w, MainWindow) and w.isVisible()]
+        if windows and windows[0].state.animation is not None:
+            state = windows[0].state
+            seen.update(
+                triangles=state.original.mesh.triangle_count,
+                animation=state.animation.name,
+                playing=state.playing,
+                path=state.path,
+            )
+            windows[0].close()
+            qapp.quit()
+        elif time.monotonic() > deadline:
+            qapp.quit()
+        else:
+            QTimer.singleShot(50, look_and_close)
+
+    deadline = time.monotonic() + 20
+    QTimer.singleShot(50, look_and_close)
+    assert run() == 0
+    assert messages == []
+    assert seen["triangles"] == sample.load().mesh.triangle_count
+    assert seen["animation"] == "creature_walk" and seen["playing"]
+    assert seen["path"].is_relative_to(tmp_path) and seen["path"].name == "creature.smd"
+
+
+def test_the_file_menu_opens_the_sample(window, monkeypatch, messages, tmp_path):
+    monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path))
+    w = window()
+    w.open_sample_action.trigger()
+    assert messages == []
+    assert w.state.original.skeleton is not None and w.state.animation.name == "creature_walk"
+    assert w.state.proposed_save_path(".smd").parent == w.state.path.parent  # saved beside the sample

@@ -1,4 +1,4 @@
-"""The `meshreducer` command line: info, convert, reduce, compare, render, view.
+"""The `meshreducer` command line: info, convert, reduce, compare, render, view, demo.
 
 Every command only calls the library. A user's bad file is one line on stderr and exit status 2, never
 a traceback; long work shows a progress bar on stderr (hidden with --quiet or when stderr is not a tty).
@@ -529,6 +529,111 @@ def view(file: str | None, animations: tuple[str, ...]) -> None:
     from .app import run
 
     sys.exit(run(file, animations))
+
+
+DEMO_RATIOS = (0.5, 0.25, 0.1)
+
+
+@main.command()
+@click.option(
+    "-o",
+    "--output",
+    "folder",
+    default="meshreducer-demo",
+    show_default=True,
+    type=click.Path(file_okay=False),
+    help="The folder to write into (made if absent).",
+)
+@click.option("--force", is_flag=True, help="Write into a folder that already holds files.")
+@click.option("--frame", type=float, default=10.0, show_default=True, help="The pose of the strip.")
+@click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
+def demo(folder: str, force: bool, frame: float, quiet: bool) -> None:
+    """The main job on the built-in sample: LODs of an animated, textured character, with no file of yours.
+
+    Writes the sample (reference SMD, walk animation SMD, texture) into the folder, makes its LODs at
+    50, 25 and 10% of the triangles, draws them side by side in a pose of the walk (creature_lods.png)
+    and prints a table of triangles, time and surface distance to the original.
+    """
+    from . import sample
+    from .io import load
+    from .metrics import surface_distance
+    from .simplify.api import simplify_with_info
+
+    out = Path(folder)
+    if out.exists() and any(out.iterdir()) and not force:
+        raise click.UsageError(f"{out} already holds files; give another --output, or --force")
+    bar = Progress(quiet)
+    step = bar.stage("demo")
+    steps = 2 + 2 * len(DEMO_RATIOS)
+    paths = sample.write(out)
+    model = load(paths["reference"], animations=[paths["animation"]])
+    walk = model.animations[0]
+    frame = min(max(frame, 0.0), walk.frame_count - 1.0)
+    step(1 / steps)
+    rows = [("LOD0", model, None, None, paths["reference"])]
+    for i, ratio in enumerate(DEMO_RATIOS, 1):
+        started = time.perf_counter()
+        lod, _ = simplify_with_info(model, ratio=ratio)
+        seconds = time.perf_counter() - started
+        target = out / f"{sample.NAME}_lod{i}.smd"
+        _save(lod, str(target), "source")
+        step((2 * i) / steps)
+        distance = surface_distance(model.mesh, lod.mesh, samples=50_000)
+        rows.append((f"LOD{i}", lod, seconds, distance, target))
+        step((2 * i + 1) / steps)
+    strip_path = out / f"{sample.NAME}_lods.png"
+    drawn = _draw_strip(rows, walk, frame, strip_path)
+    bar.close()
+
+    first = model.mesh
+    click.echo(
+        f"The built-in sample: a lizard of {first.triangle_count:,} triangles, {len(model.skeleton)} bones, "
+        f"a {walk.frame_count}-frame walk; its LODs in {out}/\n"
+    )
+    header = (
+        f"{'':5} {'kept':>5} {'triangles':>10} {'vertices':>9} {'time':>8} {'Hausdorff':>10} {'RMS':>8}  file"
+    )
+    lines = [header]
+    for name, m, seconds, d, path in rows:
+        kept = m.mesh.triangle_count / first.triangle_count
+        timing = "" if seconds is None else f"{seconds:.2f} s"
+        h = "" if d is None else _percent(d["hausdorff_rel"])
+        rms = "" if d is None else _percent(d["rms_rel"])
+        lines.append(
+            f"{name:5} {_percent(kept):>5} {m.mesh.triangle_count:>10,} {m.mesh.vertex_count:>9,} "
+            f"{timing:>8} {h:>10} {rms:>8}  {path.name}"
+        )
+    lines.append("(surface distances to LOD0, relative to its bounding-box diagonal)")
+    if drawn:
+        lines.append(f"\nLOD0 to LOD{len(DEMO_RATIOS)} at frame {frame:g} of the walk: {strip_path}")
+    lines.append(f"\nNext: meshreducer view {out / f'{sample.NAME}_lod1.smd'} --anim {paths['animation']}")
+    click.echo("\n".join(lines))
+
+
+def _draw_strip(rows, animation, frame: float, path: Path) -> bool:
+    """The LODs side by side in one pose, as PNG at `path`; False (and a warning) without OpenGL."""
+    from .io._atomic import atomic_write
+    from .render import GLUnavailableError, render_strip
+
+    labels = [f"{name}: {m.mesh.triangle_count:,} triangles" for name, m, *_ in rows]
+    try:
+        image = render_strip(
+            [m for _, m, *_ in rows],
+            labels,
+            size=(480, 210),
+            modes=("textured", "both"),
+            animation=animation.name,
+            frame=frame,
+            yaw=20.0,
+            pitch=12.0,
+            zoom=0.5,
+        )
+    except GLUnavailableError as e:
+        log.warning("the LODs were made, but not drawn: %s", e)
+        return False
+    with atomic_write(path, "wb") as f:
+        image.save(f, format="PNG")
+    return True
 
 
 if __name__ == "__main__":  # pragma: no cover

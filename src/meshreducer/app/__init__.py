@@ -1,4 +1,5 @@
-"""The MeshReducer desktop viewer (PySide6 + moderngl): ``meshreducer view [FILE] [--anim A.smd ...]``.
+"""The MeshReducer desktop viewer (PySide6 + moderngl): ``meshreducer view [FILE] [--anim A.smd ...]``;
+with no FILE it opens the built-in sample, animating.
 
 Importing this package does not import Qt; `run` does.
 """
@@ -45,6 +46,8 @@ def run(
             0,
             lambda: window.show_error("Add animation", "Animations need a reference model: give a FILE too."),
         )
+    else:
+        QTimer.singleShot(0, window.open_sample)
     try:
         status = int(app.exec())
     finally:

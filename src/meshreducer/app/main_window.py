@@ -9,7 +9,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from PySide6.QtCore import QElapsedTimer, QSettings, Qt, QTimer
+from PySide6.QtCore import QElapsedTimer, QSettings, QStandardPaths, Qt, QTimer
 from PySide6.QtGui import QAction, QActionGroup, QKeySequence
 from PySide6.QtWidgets import (
     QApplication,
@@ -152,6 +152,9 @@ class MainWindow(QMainWindow):
             sp.SP_DialogOpenButton,
             "Open an OBJ or SMD model",
         )
+        self.open_sample_action = self._action(
+            "Open the &sample", self.open_sample, tip="The built-in sample: a textured lizard that walks"
+        )
         self.add_animation_action = self._action(
             "Add &animation...",
             self.add_animation_dialog,
@@ -201,6 +204,7 @@ class MainWindow(QMainWindow):
         file.addAction(self.open_action)
         self.recent_menu = file.addMenu("Open &recent")
         self.recent_menu.aboutToShow.connect(self._fill_recent_menu)
+        file.addAction(self.open_sample_action)
         file.addAction(self.add_animation_action)
         file.addSeparator()
         file.addAction(self.save_action)
@@ -280,6 +284,19 @@ class MainWindow(QMainWindow):
         if ok and self.state.path == Path(path):  # not for an animation added to the model
             self.recent.add(path)
         return ok
+
+    def open_sample(self) -> bool:
+        """The built-in sample, walking: its files are written into the application's data folder
+        (kept, so that a LOD saved beside them stays where the Save dialog put it)."""
+        from .. import sample
+
+        folder = Path(QStandardPaths.writableLocation(QStandardPaths.StandardLocation.AppDataLocation))
+        try:
+            paths = sample.write(folder / "sample")
+        except OSError as e:
+            self.show_error("Open sample", f"cannot write the sample into {folder}: {e.strerror or e}")
+            return False
+        return self.open_path(paths["reference"], [paths["animation"]])
 
     def open_dialog(self) -> bool:
         path = self.ask_open_path()

@@ -6,7 +6,15 @@ Only this package imports moderngl; the model knows nothing of the GPU.
 from __future__ import annotations
 
 from .camera import Camera
-from .headless import GLUnavailableError, create_offscreen_context, render_image
+from .headless import GLUnavailableError, create_offscreen_context, render_image, render_strip
 from .renderer import GpuModel, Renderer
 
-__all__ = ["Camera", "GLUnavailableError", "GpuModel", "Renderer", "create_offscreen_context", "render_image"]
+__all__ = [
+    "Camera",
+    "GLUnavailableError",
+    "GpuModel",
+    "Renderer",
+    "create_offscreen_context",
+    "render_image",
+    "render_strip",
+]

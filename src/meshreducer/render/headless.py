@@ -157,3 +157,47 @@ def render_image(
             release_offscreen_context(ctx)
     # GL's rows start at the bottom; images' at the top.
     return Image.frombytes("RGB", (width, height), data).transpose(Image.Transpose.FLIP_TOP_BOTTOM)
+
+
+def render_strip(
+    models: Sequence[Model],
+    labels: Sequence[str],
+    *,
+    size: Sequence[int] = (400, 300),
+    modes: Sequence[str] = ("textured",),
+    animation: Animation | str | int | None = None,
+    frame: float | None = None,
+    yaw: float = 30.0,
+    pitch: float = 20.0,
+    zoom: float = 1.0,
+    **options,
+) -> Image.Image:
+    """`models` drawn side by side, left to right, each panel `size` and under its label; one row per
+    draw mode in `modes`. One pose, and one camera for all: the one that frames the first model (LOD0)
+    at that pose, moved closer by `zoom` < 1, so that the others compare. `options` are
+    `render_image`'s. One context serves every panel.
+    """
+    from PIL import ImageDraw
+
+    if len(models) != len(labels) or not models or not modes:
+        raise ValueError("give one label per model, at least one model and at least one mode")
+    width, height = (int(v) for v in size)
+    first = models[0]
+    lo, hi = posed_bbox(first, pose_matrices(first, animation, frame, None))
+    camera = Camera.frame(lo, hi, up_axis=first.up_axis, yaw=yaw, pitch=pitch)
+    camera.zoom(zoom)
+    strip = Image.new("RGB", (width * len(models), height * len(modes)))
+    ctx = create_offscreen_context()
+    try:
+        for row, mode in enumerate(modes):
+            for column, (model, label) in enumerate(zip(models, labels, strict=True)):
+                panel = render_image(
+                    model, size=size, mode=mode, animation=animation, frame=frame, camera=camera, ctx=ctx,
+                    **options,
+                )  # fmt: skip
+                if row == 0:
+                    ImageDraw.Draw(panel).text((10, 8), label, fill=(235, 235, 235))
+                strip.paste(panel, (column * width, row * height))
+    finally:
+        release_offscreen_context(ctx)
+    return strip
