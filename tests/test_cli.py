@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -230,3 +231,92 @@ def test_demo_does_not_write_into_a_folder_that_holds_files(tmp_path):
     code, _, err = run("demo", "-o", tmp_path, "-q")
     assert code == 2 and "already holds files" in err and "--force" in err
     assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
+
+
+# --- nothing lost, nothing surprising -------------------------------------------------------------
+
+
+def _console(*args, env=None) -> subprocess.CompletedProcess:
+    exe = shutil.which("meshreducer")
+    cmd = [exe] if exe else [sys.executable, "-m", "meshreducer"]
+    return subprocess.run([*cmd, *map(str, args)], capture_output=True, text=True, timeout=300, env=env)
+
+
+def _tiny_obj(folder) -> object:
+    path = folder / "quad.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0.5 0.5 0.1\nf 1 2 5\nf 2 3 5\nf 3 4 5\nf 4 1 5\n")
+    return path
+
+
+@pytest.mark.parametrize("command", ["reduce", "convert"])
+def test_the_input_is_not_written_over_without_force(tmp_path, command):
+    src = _tiny_obj(tmp_path)
+    before = src.read_bytes()
+    args = [command, src, "-o", src, "--ratio", "0.5"] if command == "reduce" else [command, src, src]
+    code, _, err = run(*args)
+    assert code == 2 and "is an input of this command" in err and "--force" in err
+    assert len(err.strip().splitlines()) == 1
+    assert src.read_bytes() == before
+    code, _, err = run(*args, "--force")
+    assert code == 0, err
+
+
+def test_an_animation_smd_converts_whole_and_is_not_reduced_or_drawn(corpus, tmp_path):
+    anim = corpus / "goldsrc-dwarf" / "run.SMD"
+    out = tmp_path / "run_copy.smd"
+    code, _, err = run("convert", anim, out)
+    assert code == 0, err
+    original, copy = meshreducer.load_animation(anim), meshreducer.load_animation(out)
+    assert copy.frame_count == original.frame_count == 13
+    np.testing.assert_allclose(copy.translations, original.translations, atol=5e-7)
+    np.testing.assert_allclose(copy.rotations, original.rotations, atol=5e-7)
+    for command in (
+        ["reduce", anim, "-o", tmp_path / "r.smd", "--ratio", "0.5"],
+        ["render", anim, "-o", tmp_path / "r.png"],
+    ):
+        code, _, err = run(*command)
+        assert code == 2 and "has no triangles" in err and "--anim" in err, err
+        assert not (tmp_path / "r.smd").exists() and not (tmp_path / "r.png").exists()
+    code, _, err = run("convert", anim, tmp_path / "run.obj")
+    assert code == 2 and "converts to an SMD only" in err
+
+
+@pytest.mark.parametrize(
+    ("suffix", "magic"), [(".jpg", b"\xff\xd8\xff"), (".bmp", b"BM"), (".webp", b"RIFF")]
+)
+def test_render_writes_what_the_extension_says(tmp_path, gl_context, suffix, magic):
+    out = tmp_path / f"quad{suffix}"
+    code, _, err = run("render", _tiny_obj(tmp_path), "-o", out, "--size", "64x48")
+    assert code == 0, err
+    assert out.read_bytes().startswith(magic)
+    from PIL import Image
+
+    with Image.open(out) as image:
+        assert image.size == (64, 48)
+
+
+def test_render_refuses_an_image_type_it_does_not_write(tmp_path):
+    code, _, err = run("render", _tiny_obj(tmp_path), "-o", tmp_path / "quad.gif")
+    assert code == 2 and ".png" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "quad.gif").exists()
+
+
+def test_view_without_a_display_says_so_in_one_line(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "QT_QPA_PLATFORM")}
+    proc = _console("view", _tiny_obj(tmp_path), env=env)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "meshreducer: error: no display found (neither DISPLAY nor WAYLAND_DISPLAY is set): the viewer "
+        "needs a desktop session; `meshreducer render` draws images without one"
+    ]
+
+
+@pytest.mark.parametrize(
+    "args",
+    [["reduce", "x.obj"], ["bogus"], ["info"], ["reduce", "x.obj", "-o", "y.obj", "--ratio", "abc"]],
+)
+def test_wrong_usage_is_one_line_and_status_2(args):
+    proc = _console(*args)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("meshreducer: error: ") and " -h'" in lines[0], lines

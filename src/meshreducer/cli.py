@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import json
 import logging
+import math
+import os
 import sys
 import threading
 import time
@@ -138,7 +140,21 @@ def _fail(message: str) -> None:
 
 
 class _Group(click.Group):
-    """Turns the library's user-facing errors into one line and exit status 2."""
+    """Turns the library's user-facing errors, and wrong usage, into one line and exit status 2."""
+
+    def main(self, *args, standalone_mode: bool = True, **kwargs):
+        if not standalone_mode:
+            return super().main(*args, standalone_mode=False, **kwargs)
+        try:
+            status = super().main(*args, standalone_mode=False, **kwargs)
+        except click.UsageError as e:  # click's own form is three lines, the usage first
+            where = f" (see '{e.ctx.command_path} -h')" if e.ctx is not None else ""
+            _fail(f"{e.format_message()}{where}")
+        except click.ClickException as e:
+            _fail(e.format_message())
+        except click.Abort:
+            _fail("aborted")
+        sys.exit(status if isinstance(status, int) else 0)
 
     def invoke(self, ctx):
         notice = KernelNotice()
@@ -165,6 +181,43 @@ def _load(path: str, animations: tuple[str, ...] = ()) -> Model:
     from .io import load
 
     return load(path, animations=animations)
+
+
+def _outputs(dst: str) -> list[Path]:
+    """The files that writing `dst` writes (an OBJ's material library beside it)."""
+    out = Path(dst)
+    return [out, out.with_suffix(".mtl")] if out.suffix.lower() == ".obj" else [out]
+
+
+def _inputs(src: str, animations: tuple[str, ...], model: Model | None = None) -> list[Path]:
+    """The files a command reads: the model, its animations, and once loaded its material library
+    (an OBJ's, named like it) and textures."""
+    paths = [Path(src), *map(Path, animations)]
+    if Path(src).suffix.lower() == ".obj":
+        paths.append(Path(src).with_suffix(".mtl"))
+    if model is not None:
+        paths += [m.texture for m in model.materials if m.texture is not None]
+    return paths
+
+
+def _refuse_overwriting(inputs: list[Path], outputs: list[Path], force: bool) -> None:
+    """Nothing is written over a file the command reads, unless --force says so."""
+    if force:
+        return
+    for out in outputs:
+        for src in inputs:
+            if out.exists() and src.exists() and os.path.samefile(out, src):
+                _fail(f"{out} is an input of this command; give another output, or --force")
+
+
+force_option = click.option("--force", is_flag=True, help="Write even over a file the command reads.")
+
+
+def _no_triangles(path: str, what: str) -> None:
+    raise MeshFormatError(
+        f"has no triangles to {what} (an animation SMD? use its reference SMD, with --anim {Path(path).name})",
+        path,
+    )
 
 
 def _smd_flavor(model: Model, requested: str | None) -> str:
@@ -297,6 +350,7 @@ def _pick_animation(model: Model, name: str | None, frame: float | None, seconds
     "--animation", "animation_name", help="Which --anim to pose with (file stem); default the first."
 )
 @click.option("--fps", type=float, help="Frame rate of the animations (SMD files carry none; default 30).")
+@force_option
 def convert(
     src: str,
     dst: str,
@@ -306,12 +360,26 @@ def convert(
     seconds: float | None,
     animation_name: str | None,
     fps: float | None,
+    force: bool,
 ) -> None:
-    """Convert IN to OUT (OBJ or SMD, by extension), in the reference pose or posed by an animation."""
+    """Convert IN to OUT (OBJ or SMD, by extension), in the reference pose or posed by an animation.
+
+    An animation SMD (skeleton frames, no triangles) converts to an animation SMD, every frame kept.
+    """
     if frame is not None and seconds is not None:
         raise click.UsageError("give --frame or --time, not both")
+    _refuse_overwriting(_inputs(src, animations), _outputs(dst), force)
     model = _load(src, animations)
+    _refuse_overwriting(_inputs(src, animations, model), _outputs(dst), force)
     _set_fps(model, fps)
+    if model.mesh.triangle_count == 0 and model.animations and frame is None and seconds is None:
+        if Path(dst).suffix.lower() != ".smd":
+            raise MeshFormatError("has no triangles, only skeleton frames: it converts to an SMD only", src)
+        from .io import save
+
+        animation = model.animations[0]
+        save(model, dst, flavor=_smd_flavor(model, smd_flavor), animation=animation.name)
+        return
     if frame is not None or seconds is not None:
         from . import anim
 
@@ -358,6 +426,7 @@ def _percent(x: float) -> str:
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed (shortest-edge sampling).")
 @click.option("--measure", is_flag=True, help="Also measure the real Hausdorff distance (Metro's method).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar and no summary line.")
+@force_option
 def reduce(
     src: str,
     dst: str,
@@ -370,6 +439,7 @@ def reduce(
     seed: int,
     measure: bool,
     quiet: bool,
+    force: bool,
 ) -> None:
     """Make a lower-polygon IN: materials, textures, skeleton and skin weights are kept.
 
@@ -379,11 +449,16 @@ def reduce(
 
     if ratio is None and triangles is None and max_error is None:
         raise click.UsageError("give --ratio, --triangles or --max-error")
+    _refuse_overwriting(_inputs(src, animations), _outputs(dst), force)
     bar = Progress(quiet)
     started = time.perf_counter()
     bar.stage("loading")
     model = _load(src, animations)
     bar(1.0)
+    if model.mesh.triangle_count == 0:
+        bar.close()
+        _no_triangles(src, "reduce")
+    _refuse_overwriting(_inputs(src, animations, model), _outputs(dst), force)
     reduced, facts = simplify_with_info(
         model,
         ratio=ratio,
@@ -436,6 +511,8 @@ def compare(a: str, b: str, samples: int, seed: int, as_json: bool) -> None:
         if m.mesh.triangle_count == 0:
             raise MeshFormatError("has no triangles to compare", path)
     d = surface_distance(ma.mesh, mb.mesh, samples=samples, seed=seed)
+    if not all(math.isfinite(d[k]) for k in ("hausdorff", "mean", "rms", "diagonal")):
+        _fail(f"{a}, {b}: the distance is not finite (coordinates too large to measure)")
     if as_json:
         click.echo(json.dumps(d, indent=2))
         return
@@ -467,7 +544,7 @@ def _size(value: str) -> tuple[int, int]:
 @main.command()
 @click.argument("src", metavar="IN", type=click.Path(dir_okay=False))
 @click.option(
-    "-o", "--output", "dst", required=True, type=click.Path(dir_okay=False), help="The PNG to write."
+    "-o", "--output", "dst", required=True, type=click.Path(dir_okay=False), help="The image to write."
 )
 @anim_option
 @click.option("--frame", type=float, help="Frame of the (first) animation to show.")
@@ -479,6 +556,7 @@ def _size(value: str) -> tuple[int, int]:
 @click.option("--yaw", type=float, default=30.0, show_default=True, help="Camera angle about the up axis.")
 @click.option("--pitch", type=float, default=20.0, show_default=True, help="Camera elevation.")
 @click.option("--bones", "show_bones", is_flag=True, help="Draw the skeleton over the model.")
+@force_option
 def render(
     src: str,
     dst: str,
@@ -490,16 +568,25 @@ def render(
     yaw: float,
     pitch: float,
     show_bones: bool,
+    force: bool,
 ) -> None:
-    """Render IN to a PNG without a display (OpenGL 3.3 through EGL; Mesa's llvmpipe without a GPU)."""
+    """Render IN to an image without a display (OpenGL 3.3 through EGL; Mesa's llvmpipe without a GPU).
+
+    The image format is OUT's extension: .png, .jpg/.jpeg, .bmp, .tga or .webp.
+    """
     from .io._atomic import atomic_write
     from .render import render_image
     from .render.headless import GLUnavailableError
 
     if frame is not None and seconds is not None:
         raise click.UsageError("give --frame or --time, not both")
+    image_format = _image_format(dst)
     width, height = _size(size)
+    _refuse_overwriting(_inputs(src, animations), [Path(dst)], force)
     model = _load(src, animations)
+    if model.mesh.triangle_count == 0:
+        _no_triangles(src, "draw")
+    _refuse_overwriting(_inputs(src, animations, model), [Path(dst)], force)
     animation = None
     if frame is not None or seconds is not None:
         animation = _pick_animation(model, None, frame, seconds)
@@ -518,17 +605,52 @@ def render(
     except GLUnavailableError as e:
         _fail(f"cannot render: {e}")
     with atomic_write(Path(dst), "wb") as f:
-        image.save(f, format="PNG")
+        image.save(f, format=image_format)
+
+
+IMAGE_FORMATS = {
+    ".png": "PNG",
+    ".jpg": "JPEG",
+    ".jpeg": "JPEG",
+    ".bmp": "BMP",
+    ".tga": "TGA",
+    ".webp": "WEBP",
+}
+
+
+def _image_format(path: str) -> str:
+    """Pillow's name of the format OUT's extension asks for; anything else is refused before drawing."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in IMAGE_FORMATS:
+        known = ", ".join(IMAGE_FORMATS)
+        raise click.BadParameter(
+            f"{path}: the image type comes from the extension ({known})", param_hint="-o"
+        )
+    return IMAGE_FORMATS[suffix]
 
 
 @main.command()
 @click.argument("file", required=False, type=click.Path(dir_okay=False))
 @anim_option
 def view(file: str | None, animations: tuple[str, ...]) -> None:
-    """Open the MeshReducer window (with FILE and its animations loaded)."""
+    """Open the MeshReducer window (with FILE and its animations loaded; with no FILE, the sample)."""
     from .app import run
 
+    if _no_display():
+        _fail(
+            "no display found (neither DISPLAY nor WAYLAND_DISPLAY is set): the viewer needs a desktop "
+            "session; `meshreducer render` draws images without one"
+        )
+
     sys.exit(run(file, animations))
+
+
+def _no_display() -> bool:
+    """On Linux and the BSDs Qt needs an X or Wayland display (unless a platform such as offscreen is
+    chosen); without one it aborts the process with plugin messages."""
+    if sys.platform in ("win32", "darwin") or os.environ.get("QT_QPA_PLATFORM"):
+        return False
+    return not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
 DEMO_RATIOS = (0.5, 0.25, 0.1)
