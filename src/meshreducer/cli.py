@@ -314,7 +314,8 @@ def info(file: str, animations: tuple[str, ...], as_json: bool) -> None:
     for a in facts["animations"]:
         lines.append(f"  {a['name']}: {a['frames']} frames at {a['fps']:g} fps, {a['duration']:.3f} s")
     lo, hi = facts["bbox"]
-    lines.append("bbox:       ({:.4f}, {:.4f}, {:.4f}) - ({:.4f}, {:.4f}, {:.4f})".format(*lo, *hi))
+    lo, hi = (", ".join(f"{v:.4f}" if abs(v) < 1e9 else f"{v:.6g}" for v in corner) for corner in (lo, hi))
+    lines.append(f"bbox:       ({lo}) - ({hi})")
     click.echo("\n".join(lines))
 
 
