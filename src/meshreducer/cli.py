@@ -694,10 +694,12 @@ def demo(folder: str, force: bool, frame: float, quiet: bool) -> None:
     frame = min(max(frame, 0.0), walk.frame_count - 1.0)
     step(1 / steps)
     rows = [("LOD0", model, None, None, paths["reference"])]
+    compiling = _CompileClock()
     for i, ratio in enumerate(DEMO_RATIOS, 1):
         started = time.perf_counter()
-        lod, _ = simplify_with_info(model, ratio=ratio)
-        seconds = time.perf_counter() - started
+        with compiling:
+            lod, _ = simplify_with_info(model, ratio=ratio)
+        seconds = time.perf_counter() - started - compiling.seconds
         target = out / f"{sample.NAME}_lod{i}.smd"
         _save(lod, str(target), "source")
         step((2 * i) / steps)
@@ -727,10 +729,37 @@ def demo(folder: str, force: bool, frame: float, quiet: bool) -> None:
             f"{timing:>8} {h:>10} {rms:>8}  {path.name}"
         )
     lines.append("(surface distances to LOD0, relative to its bounding-box diagonal)")
+    if compiling.total:
+        lines.append(
+            f"(the times leave out {compiling.total:.0f} s of compiling kernels, which later runs skip)"
+        )
     if drawn:
         lines.append(f"\nLOD0 to LOD{len(DEMO_RATIOS)} at frame {frame:g} of the walk: {strip_path}")
     lines.append(f"\nNext: meshreducer view {out / f'{sample.NAME}_lod1.smd'} --anim {paths['animation']}")
     click.echo("\n".join(lines))
+
+
+class _CompileClock(logging.Handler):
+    """Within a `with` block, the seconds spent compiling kernels (the library logs each compile to
+    ``meshreducer.kernels``): `seconds` for the last block, `total` for all of them."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.DEBUG)
+        self.seconds = 0.0
+        self.total = 0.0
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if record.levelno == logging.DEBUG and len(record.args or ()) == 2:  # "compiled %s in %.1f s"
+            self.seconds += float(record.args[1])
+
+    def __enter__(self) -> _CompileClock:
+        self.seconds = 0.0
+        logging.getLogger("meshreducer.kernels").addHandler(self)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        logging.getLogger("meshreducer.kernels").removeHandler(self)
+        self.total += self.seconds
 
 
 def _draw_strip(rows, animation, frame: float, path: Path) -> bool:

@@ -429,13 +429,16 @@ def evaluate_edge(a, b, pos, q, aq, att, scale, use_attr, normalize, kind, flags
             nt, t0, t1 = _edge_triangles(a, b, vfirst, vcount, adj, tri_pos, tri_alive)
         if nt == 0 or nt > 2:
             return bad
-        wa0 = tri_wedge[_corner_of(tri_pos, t0, a)]
-        wb0 = tri_wedge[_corner_of(tri_pos, t0, b)]
+        # Indices read from the int32 arrays are widened to int64 here and below, so that the helpers
+        # taking them compile once, not once per integer type: 1.8 s of a first reduce's compiling
+        # (numba's compile events, on the goblin, 2 cores).
+        wa0 = np.int64(tri_wedge[_corner_of(tri_pos, t0, a)])
+        wb0 = np.int64(tri_wedge[_corner_of(tri_pos, t0, b)])
         wa1 = wa0
         wb1 = wb0
         if nt == 2:
-            wa1 = tri_wedge[_corner_of(tri_pos, t1, a)]
-            wb1 = tri_wedge[_corner_of(tri_pos, t1, b)]
+            wa1 = np.int64(tri_wedge[_corner_of(tri_pos, t1, a)])
+            wb1 = np.int64(tri_wedge[_corner_of(tri_pos, t1, b)])
     split_a = wa0 != wa1
     split_b = wb0 != wb1
     if split_a != split_b and relaxed < _FREE:
@@ -668,7 +671,7 @@ def rank_span(lo, hi, changed_only, pos, q, aq, att, scale, use_attr, normalize,
         for i in range(vfirst[v], vfirst[v] + vcount[v]):
             t = adj[i] // 3
             for k in range(3):
-                x = tri_pos[3 * t + k]
+                x = np.int64(tri_pos[3 * t + k])  # int64: see evaluate_edge
                 if mark[x] == tag:
                     continue
                 mark[x] = tag
@@ -1132,8 +1135,8 @@ def run_pass(pos, q, aq, att, scale, use_attr, normalize, kind, flags, vcount, v
                 _prefetch_stage(
                     stage, ea[j], eb[j], fresh, pos, q, kind, vfirst, vcount, adj, tri_pos, ref, stamp
                 )
-        a = ea[i]
-        b = eb[i]
+        a = np.int64(ea[i])  # int64: see evaluate_edge
+        b = np.int64(eb[i])
         if not _in_span(a, b, st):
             continue  # the other thread's, or (one end in each span) a later pass's
         if stamp[a] != esa[i] or stamp[b] != esb[i]:
