@@ -179,7 +179,7 @@ class GLView(QOpenGLWidget):
         self._count_frame(time.perf_counter() - started)
 
     def _bbox(self, model: Model) -> tuple[np.ndarray, np.ndarray]:
-        # Mesh.bbox() looks for the vertices in use (np.unique): far too slow for every frame of a big mesh
+        # Mesh.bbox() passes over the vertices in use: once per model, not on every frame of a big mesh
         key = id(model)
         if key not in self._boxes:
             self._boxes[key] = (model, model.mesh.bbox())

@@ -18,6 +18,7 @@ import numpy as np
 from PySide6.QtCore import QObject, Signal
 
 from .. import io as mio
+from ..anim import euler_to_matrix
 from ..errors import MeshFormatError
 from ..model import Model
 from .worker import ReductionWorker, Simplifier
@@ -204,7 +205,7 @@ class ViewerState(QObject):
     def _reads_as_animation(path: Path) -> bool:
         try:
             mio.load_animation(path)
-        except Exception:
+        except (MeshFormatError, OSError):
             return False
         return True
 
@@ -283,21 +284,9 @@ class ViewerState(QObject):
 
     def rotation_matrix(self, centre: np.ndarray) -> np.ndarray:
         """(4, 4) rotation Rz · Ry · Rx about `centre` (the model's bounding-box centre keeps it in view)."""
-        rx, ry, rz = (math.radians(a) for a in self.rotation)
-        cx, sx, cy, sy, cz, sz = (
-            math.cos(rx),
-            math.sin(rx),
-            math.cos(ry),
-            math.sin(ry),
-            math.cos(rz),
-            math.sin(rz),
-        )
-        r_x = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
-        r_y = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-        r_z = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
         centre = np.asarray(centre, dtype=np.float64)
         m = np.eye(4)
-        m[:3, :3] = r_z @ r_y @ r_x
+        m[:3, :3] = euler_to_matrix(np.radians(self.rotation))
         m[:3, 3] = centre - m[:3, :3] @ centre
         return m
 
@@ -434,11 +423,6 @@ class ViewerState(QObject):
             self._worker = None
             self.reduce_finished.emit("cancelled")
 
-    def wait_reduce(self, timeout_ms: int = 60_000) -> bool:
-        """Block until the worker ends (for scripts; the window never calls this). True if it ended."""
-        worker = self._worker
-        return True if worker is None else worker.wait(timeout_ms)
-
     def shutdown(self, timeout_ms: int = 10_000) -> None:
         """Cancel a running reduction and wait for its thread (before the application quits)."""
         self.cancel_reduce()
@@ -471,10 +455,3 @@ class ViewerState(QObject):
         if worker in self._old_workers:
             self._old_workers.remove(worker)
         worker.deleteLater()
-
-    def clear_result(self) -> None:
-        if self.result is not None:
-            self.result = None
-            self.result_settings = None
-            self.result_changed.emit()
-            self.reduction_changed.emit()

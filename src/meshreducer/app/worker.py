@@ -67,10 +67,6 @@ class ReductionWorker(QThread):
     def cancel(self) -> None:
         self._cancel.set()
 
-    @property
-    def cancel_requested(self) -> bool:
-        return self._cancel.is_set()
-
     def _progress(self, fraction: float) -> None:
         # one queued signal per percent: a simplifier may report far more often than the bar can show
         percent = int(fraction * 100)

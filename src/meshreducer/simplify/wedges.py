@@ -182,49 +182,6 @@ def _morton_codes(positions):
     return codes
 
 
-_DIGIT_BITS = 11
-_DIGITS = 6  # 66 bits cover a 63-bit Morton code
-
-
-@kernel
-def _stable_order(codes):
-    """``np.argsort(codes, kind="stable")`` by a least-significant-digit radix sort, linear time;
-    digits every code shares cost no pass."""
-    n = codes.shape[0]
-    buckets = 1 << _DIGIT_BITS
-    mask = np.uint64(buckets - 1)
-    counts = np.zeros((_DIGITS, buckets), dtype=np.int64)
-    for i in range(n):
-        c = codes[i]
-        for d in range(_DIGITS):
-            counts[d, np.int64((c >> np.uint64(d * _DIGIT_BITS)) & mask)] += 1
-    keys = codes.copy()
-    order = np.arange(n)
-    spare_keys = np.empty_like(keys)
-    spare_order = np.empty_like(order)
-    for d in range(_DIGITS):
-        shift = np.uint64(d * _DIGIT_BITS)
-        start = np.empty(buckets, dtype=np.int64)
-        total = 0
-        trivial = False
-        for b in range(buckets):
-            start[b] = total
-            total += counts[d, b]
-            if counts[d, b] == n:
-                trivial = True
-        if trivial:
-            continue
-        for i in range(n):
-            b = np.int64((keys[i] >> shift) & mask)
-            slot = start[b]
-            start[b] += 1
-            spare_keys[slot] = keys[i]
-            spare_order[slot] = order[i]
-        keys, spare_keys = spare_keys, keys
-        order, spare_order = spare_order, order
-    return order
-
-
 @kernel
 def _apply_order(positions, order):
     """The positions in the new order, and the new number of every old vertex."""
