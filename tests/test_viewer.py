@@ -494,43 +494,16 @@ def test_about_names_version_and_licence(window, messages):
     assert meshreducer.__version__ in messages[0][1] and "MIT" in messages[0][1]
 
 
-@pytest.mark.corpus
-def test_run_opens_the_file_from_the_command_line(qapp, corpus, monkeypatch, messages):
+def _run_and_look(qapp, *args) -> dict:
+    """`run(*args)` as the console script calls it; once its window animates, the facts a user sees,
+    then the window closes (or after 20 s, nothing)."""
     from PySide6.QtCore import QTimer
 
     from meshreducer.app import run
     from meshreducer.app.main_window import MainWindow
 
     seen = {}
-
-    def look_and_close():
-        windows = [w for w in qapp.topLevelWidgets() if isinstance(w, MainWindow) and w.isVisible()]
-        if windows and windows[0].state.animation is not None:
-            seen["triangles"] = windows[0].state.original.mesh.triangle_count
-            seen["animation"] = windows[0].state.animation.name
-            windows[0].close()
-            qapp.quit()
-        elif time.monotonic() > deadline:
-            qapp.quit()
-        else:
-            QTimer.singleShot(50, look_and_close)
-
     deadline = time.monotonic() + 20
-    QTimer.singleShot(50, look_and_close)
-    goblin = corpus / "source-goblin"
-    assert run(goblin / "Goblin_Reference.smd", [goblin / "Goblin_Anim.smd"]) == 0
-    assert seen == {"triangles": GOBLIN_TRIANGLES, "animation": "Goblin_Anim"} and messages == []
-
-
-def test_run_with_no_file_opens_the_sample_walking(qapp, monkeypatch, messages, tmp_path):
-    from PySide6.QtCore import QTimer
-
-    from meshreducer import sample
-    from meshreducer.app import run
-    from meshreducer.app.main_window import MainWindow
-
-    monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path))  # where Qt's AppDataLocation lies on Linux
-    seen = {}
 
     def look_and_close():
         windows = [w for w in qapp.topLevelWidgets() if isinstance(w, MainWindow) and w.isVisible()]
@@ -549,9 +522,23 @@ def test_run_with_no_file_opens_the_sample_walking(qapp, monkeypatch, messages, 
         else:
             QTimer.singleShot(50, look_and_close)
 
-    deadline = time.monotonic() + 20
     QTimer.singleShot(50, look_and_close)
-    assert run() == 0
+    assert run(*args) == 0
+    return seen
+
+
+@pytest.mark.corpus
+def test_run_opens_the_file_from_the_command_line(qapp, corpus, monkeypatch, messages):
+    goblin = corpus / "source-goblin"
+    seen = _run_and_look(qapp, goblin / "Goblin_Reference.smd", [goblin / "Goblin_Anim.smd"])
+    assert (seen["triangles"], seen["animation"]) == (GOBLIN_TRIANGLES, "Goblin_Anim") and messages == []
+
+
+def test_run_with_no_file_opens_the_sample_walking(qapp, monkeypatch, messages, tmp_path):
+    from meshreducer import sample
+
+    monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path))  # where Qt's AppDataLocation lies on Linux
+    seen = _run_and_look(qapp)
     assert messages == []
     assert seen["triangles"] == sample.load().mesh.triangle_count
     assert seen["animation"] == "creature_walk" and seen["playing"]
