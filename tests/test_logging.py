@@ -112,16 +112,17 @@ def test_smd_writer_names_are_collapsed(tmp_path, caplog):
     mesh = Mesh(
         [[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 0, 1]] * 3, [[0, 0]] * 3, [[0, 1, 2]] * n, list(range(n))
     )
-    model = Model(mesh, [Material(f"side {i}") for i in range(n)])
+    long = "a material name too long for studiomdl, which skips lines of 64 bytes"
+    model = Model(mesh, [Material(f"{long} {i:02}") for i in range(n)])
     out = tmp_path / "out.smd"
     with caplog.at_level(logging.WARNING):
         meshreducer.save(model, out)
-    assert warnings(caplog.records) == [
-        "material name 'side 0' has spaces, which studiomdl does not accept",
-        f"{out}: 19 more like \"material name 'side 0' has spaces, which studiomdl does not accept\"; "
-        "-v lists them",
-    ]
-    assert [m.name for m in meshreducer.load(out).materials] == [f"side {i}" for i in range(n)]
+    first = (
+        f"SMD material name '{long} 00' is too long for studiomdl: a material line of 64 bytes or more "
+        "(its line break included; this one has 73) is skipped by Source's and overflows GoldSrc's"
+    )
+    assert warnings(caplog.records) == [first, f'{out}: 19 more like "{first}"; -v lists them']
+    assert [m.name for m in meshreducer.load(out).materials] == [f"{long} {i:02}" for i in range(n)]
 
 
 def test_a_block_collects_only_its_own_thread_and_leaves_nothing_behind(caplog):

@@ -434,7 +434,13 @@ GOOD = "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvn 0 0 1\nf 1/1/1 2/1/1 3/1/1\n"
         ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1/1 2/1 3/1\n", 4, "has none"),
         (GOOD + "f 1//2 2 3\n", 7, "normal out of range"),
         (GOOD + "f 1/1/1/1 2 3\n", 7, "malformed face corner"),
-        (GOOD + "f 1/ 2 3\n", 7, "malformed face corner"),
+        (GOOD + "f 1/x 2 3\n", 7, "texture coordinate index 'x' is not an integer"),
+        (GOOD + "f 1/1/1/1 2 3\n", 7, "it has 4 fields"),
+        (GOOD + "f /1 2 3\n", 7, "its vertex index is missing"),
+        (GOOD + "v 1 abc 0 0.5 0.5 0.5\n", 7, "'abc' as the y of a 'v' statement"),
+        (GOOD + "v 1 nan 0\n", 7, "values after them (w, a vertex colour) are not read"),
+        (GOOD + "v 1 0 1e300\n", 7, "vertex coordinate 1e+300 is too large"),
+        (GOOD + "v -2e154 0 0\n", 7, "up to ±1e+150"),
         (GOOD + "f a b c\n", 7, "malformed face corner"),
         (GOOD + "f 1 \\\n 2 \\\n 0\nf 1 2 3\n", 7, "index 0"),  # the line the statement starts on
         ("v 0 0 q\\\n 1\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", 1, "malformed number"),
@@ -464,11 +470,13 @@ def test_files_that_are_no_obj(tmp_path, kind):
     elif kind == "latin1":
         data = "¿Qué es esto? Ñandú\n".encode("latin-1") * 5
     else:
-        data = GOOD.encode("utf-16")
+        data = GOOD.encode("utf-16-le")  # no byte order mark (with one, the file is read)
     path = write(tmp_path, "model.obj", data)
     with pytest.raises(MeshFormatError) as info:
         obj.read(path)
     assert str(path) in str(info.value) and info.value.line is not None and info.value.line >= 1
+    if kind == "utf16":
+        assert "UTF-16-LE text without a byte order mark" in str(info.value)
 
 
 def test_unknown_statements_are_warned_about_once(tmp_path, caplog):
@@ -593,3 +601,166 @@ def test_latin1_material_names_are_read_with_a_warning(tmp_path, caplog):
     assert [mat.name for mat in m.materials] == ["fém"]
     assert m.materials[0].diffuse == (0.5, 0.5, 0.5)
     assert "Latin-1" in caplog.text
+
+
+# ------------------------------------------------------------------- what other readers take (issue 15)
+
+
+@pytest.mark.parametrize("codec", ["utf-8-sig", "utf-16", "utf-16-le", "utf-16-be", "utf-32"])
+def test_unicode_files_with_a_byte_order_mark_are_read(tmp_path, codec):
+    mtl = "newmtl fém\nKd 0.25 0.5 0.75\nmap_Kd fa.png\n"
+    obj_text = "# modèle\nmtllib h.mtl\n" + SQUARE + "usemtl fém\nf 1 2 3\nf 1 3 4\n"
+    bom = {"utf-16-le": "\ufeff", "utf-16-be": "\ufeff"}.get(codec, "")  # the plain codecs add none
+    write(tmp_path, "h.mtl", (bom + mtl).encode(codec))
+    write(tmp_path, "fa.png", b"png")
+    m = obj.read(write(tmp_path, "h.obj", (bom + obj_text).encode(codec)))
+    assert m.mesh.triangle_count == 2
+    assert [mat.name for mat in m.materials] == ["fém"]
+    assert m.materials[0].diffuse == (0.25, 0.5, 0.75) and m.materials[0].texture == tmp_path / "fa.png"
+
+
+def test_an_error_in_a_utf16_file_names_its_line(tmp_path):
+    path = write(tmp_path, "e.obj", ("\ufeff" + GOOD + "f 1 2 9\n").encode("utf-16-le"))
+    with pytest.raises(MeshFormatError, match="out of range") as info:
+        obj.read(path)
+    assert info.value.line == 7
+
+
+@pytest.mark.parametrize("codec", ["utf-16-le", "utf-16-be"])
+def test_utf16_without_a_byte_order_mark_is_named_in_the_error(tmp_path, codec, caplog):
+    path = write(tmp_path, "n.obj", GOOD.encode(codec))
+    with pytest.raises(MeshFormatError, match=f"{codec.upper()} text without a byte order mark"):
+        obj.read(path)
+    write(tmp_path, "n.mtl", "newmtl red\nKd 1 0 0\n".encode(codec))
+    with caplog.at_level(logging.WARNING):
+        materials = read_mtl(tmp_path / "n.mtl")
+    assert [(m.name, m.diffuse) for m in materials] == [("red", (1.0, 0.0, 0.0))]
+    assert f"{codec.upper()} text without a byte order mark" in caplog.text
+
+
+def test_vertex_colour_columns_are_not_read(tmp_path):
+    text = "v 0 0 0 nan nan nan\nv 1 0 0 NaN 0.5 inf\nv 0 1 0 0.1 0.2 0.3 junk\nf 1 2 3\n"
+    m = obj.read(write(tmp_path, "c.obj", text))
+    np.testing.assert_array_equal(triangle_positions(m)[0], [[0, 0, 0], [1, 0, 0], [0, 1, 0]])
+
+
+@pytest.mark.parametrize(
+    ("faces", "same_as"),
+    [
+        ("f 1// 2// 3//", "f 1 2 3"),
+        ("f 1/ 2/ 3/", "f 1 2 3"),
+        ("f 1/1/ 2/2/ 3/1/", "f 1/1 2/2 3/1"),
+        ("f 1//1 2// 3/2/", "f 1//1 2 3/2"),
+    ],
+)
+def test_empty_trailing_corner_fields_are_no_field(tmp_path, faces, same_as):
+    head = "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 1\nvn 0 0 1\n"
+    got = obj.read(write(tmp_path, "a.obj", head + faces + "\n"))
+    want = obj.read(write(tmp_path, "b.obj", head + same_as + "\n"))
+    np.testing.assert_array_equal(corners(got), corners(want))
+
+
+def test_huge_coordinates_are_refused_without_a_numpy_warning(tmp_path):
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for text, line in [
+            (GOOD + "v 0 0 1e300\n", 7),
+            ("v 1.5e154 0 0\n" + GOOD, 1),
+            (GOOD.replace("v 1 0 0", "v 1 -3.4e200 0"), 2),
+        ]:
+            with pytest.raises(MeshFormatError, match="too large") as info:
+                obj.read(write(tmp_path, "h.obj", text))
+            assert info.value.line == line
+        # the largest accepted, and a huge normal (a direction): read, no overflow
+        m = obj.read(write(tmp_path, "ok.obj", GOOD.replace("v 1 0 0", "v 1e150 0 0") + "vn 1e300 0 1e300\n"))
+        assert m.mesh.positions.max() == 1e150 and np.isfinite(m.mesh.diagonal())
+        m = obj.read(write(tmp_path, "n.obj", GOOD.replace("vn 0 0 1", "vn 1e300 0 0")))
+        np.testing.assert_array_equal(m.mesh.normals, [[1, 0, 0]] * 3)
+
+
+RICH_MTL = """\
+# a Blender-style library
+newmtl wood
+Ns 225.000000
+Ka 1.000000 1.000000 1.000000
+Kd 0.3 0.2 0.1
+Ks 0.500000 0.500000 0.500000
+Ke 0.000000 0.000000 0.000000
+Ni 1.450000
+d 1.000000
+illum 2
+map_Kd img/wood.png
+mmap_Kd img/wood.png
+map_Bump -bm 0.5 img/wood bump.png
+map_Ks missing.png
+Tr 0.0
+"""
+
+
+def test_mtl_statements_we_do_not_use_are_written_back(tmp_path):
+    (tmp_path / "src" / "img").mkdir(parents=True)
+    (tmp_path / "src" / "img" / "wood.png").write_bytes(b"wood")
+    (tmp_path / "src" / "img" / "wood bump.png").write_bytes(b"bump")
+    write(tmp_path, "src/a.mtl", RICH_MTL)
+    model = obj.read(write(tmp_path, "src/m.obj", "mtllib a.mtl\n" + SQUARE + "usemtl wood\nf 1 2 3\n"))
+    kept = [
+        "Ns 225.000000",
+        "Ka 1.000000 1.000000 1.000000",
+        "Ks 0.500000 0.500000 0.500000",
+        "Ke 0.000000 0.000000 0.000000",
+        "Ni 1.450000",
+        "d 1.000000",
+        "illum 2",
+        "map_Bump -bm 0.5 img/wood bump.png",
+        "map_Ks missing.png",
+        "Tr 0.0",
+    ]
+    assert model.materials[0].extra_mtl == kept
+
+    out = tmp_path / "out" / "lod.obj"
+    out.parent.mkdir()
+    obj.write(model, out)
+    text = (tmp_path / "out" / "lod.mtl").read_text()
+    lines = text.splitlines()
+    at = lines.index("newmtl wood")
+    assert lines[at : at + 3] == ["newmtl wood", "Kd 0.3 0.2 0.1", "map_Kd ../src/img/wood.png"]
+    # after the statements the writer makes, the others as the file wrote them; texture files named
+    # relative to the written MTL; map_Kd (and its mmap_Kd misspelling) once
+    assert lines[at + 3 :] == [*kept[:7], "map_Bump -bm 0.5 ../src/img/wood bump.png", *kept[8:]]
+    assert text.lower().count("map_kd") == 1
+    back = obj.read(out)
+    assert back.materials[0].extra_mtl == lines[at + 3 :]
+    assert back.materials[0].extra_textures == {
+        "../src/img/wood bump.png": tmp_path / "src/img/wood bump.png"
+    }
+
+    obj.write(model, tmp_path / "out" / "copied.obj", copy_textures=True)
+    text = (tmp_path / "out" / "copied.mtl").read_text()
+    assert "map_Kd wood.png\n" in text and "map_Bump -bm 0.5 wood bump.png\n" in text
+    assert (tmp_path / "out" / "wood bump.png").read_bytes() == b"bump"
+
+
+def test_textures_of_materials_without_triangles_are_not_copied(tmp_path):
+    model = textured_model(tmp_path)
+    model.mesh.material_ids[:] = 1  # every triangle "plain": "wood" (with the texture) has none left
+    out = tmp_path / "out" / "lod.obj"
+    out.parent.mkdir()
+    obj.write(model, out, copy_textures=True)
+    assert not (tmp_path / "out" / "wood.png").exists()
+    assert "map_Kd ../src/img/wood.png" in (tmp_path / "out" / "lod.mtl").read_text()
+
+
+def test_copied_textures_never_replace_a_different_file(tmp_path, caplog):
+    model = textured_model(tmp_path)
+    out = tmp_path / "out" / "lod.obj"
+    out.parent.mkdir()
+    (tmp_path / "out" / "wood.png").write_bytes(b"someone else's wood")
+    with caplog.at_level(logging.WARNING):
+        obj.write(model, out, copy_textures=True)
+    assert (tmp_path / "out" / "wood.png").read_bytes() == b"someone else's wood"
+    assert (tmp_path / "out" / "wood_1.png").read_bytes() == b"wood"
+    assert "map_Kd wood_1.png" in (tmp_path / "out" / "lod.mtl").read_text()
+    assert "wood.png already exists with other content" in caplog.text
+    assert obj.read(out).materials[0].texture == tmp_path / "out" / "wood_1.png"

@@ -547,15 +547,36 @@ def test_model_without_skeleton_gets_root_bone(tmp_path):
 
 
 def test_writer_warns_about_awkward_material_names(tmp_path, caplog):
-    mesh = Mesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 0, 1]] * 3, [[0, 0]] * 3, [[0, 1, 2]] * 3, [0, 1, 2])
-    m = Model(mesh, [Material("body side"), Material("end"), Material("")])
+    # What studiomdl (GoldSrc's and Source's Grab_Triangles) does not take as it is: a line of 64
+    # bytes or more with its line break (skipped by Source's), trailing blanks and control characters
+    # (stripped), "end" (ends the block), an empty name. Spaces inside are fine: Valve's own headcrab
+    # has "transparent section.bmp".
+    names = ["transparent section.bmp", "end", "", "skin.bmp \t", "x" * 62, "y" * 63, "bad\x01name"]
+    n = len(names)
+    mesh = Mesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 0, 1]] * 3, [[0, 0]] * 3, [[0, 1, 2]] * n, range(n))
+    m = Model(mesh, [Material(name) for name in names])
     out = tmp_path / "out.smd"
     with caplog.at_level(logging.WARNING, logger="meshreducer.io.smd"):
         smd.write(m, out)
-    assert "spaces" in caplog.text
+    messages = [r.getMessage() for r in caplog.records]
+    assert not [x for x in messages if "transparent section" in x or "x" * 62 + "'" in x], messages
+    assert any("'end'" in x and "'end_'" in x for x in messages)
+    assert any("is empty" in x for x in messages)
+    assert any("ends in blanks" in x and "'skin.bmp'" in x for x in messages)
+    assert any("y" * 63 in x and "too long for studiomdl" in x and "has 64" in x for x in messages)
+    assert any("control characters" in x and "'bad name'" in x for x in messages)
+    assert len(messages) == 5, messages
     back = smd.read(out)
-    assert [x.name for x in back.materials] == ["body side", "end_", "default"]
-    assert back.mesh.triangle_count == 3
+    assert [x.name for x in back.materials] == [
+        "transparent section.bmp",
+        "end_",
+        "default",
+        "skin.bmp",
+        "x" * 62,
+        "y" * 63,
+        "bad name",
+    ]
+    assert back.mesh.triangle_count == n
 
 
 def test_animation_smd_round_trip(tmp_path):
@@ -729,3 +750,126 @@ def test_writer_groups_triangles_so_material_order_survives(tmp_path):
     back = smd.read(tmp_path / "m.smd")
     assert [m.name for m in back.materials] == ["first.bmp", "second.bmp"]
     assert np.bincount(back.mesh.material_ids).tolist() == [1, 2]
+
+
+# ---------------------------------------------------------------------------------------------------
+# Issue 15: nothing lost and nothing surprising
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "line", "what"),
+    [
+        ("0 0 1 0 0 0 1 0 1\n1 1 1", "0 0 1 0 0 0 1 0 1\n1 1e300 1", 18, "vertex coordinate 1e+300"),
+        ("0 0 0 0 0 0 1 0 0", "0 0 0 -2e154 0 0 1 0 0", 13, "vertex coordinate -2e+154"),
+        ("1 1 2 3 0.1", "1 1 2 3e200 0.1", 9, "bone translation 3e+200"),
+    ],
+)
+def test_huge_coordinates_are_refused_with_their_line(tmp_path, old, new, line, what):
+    import warnings
+
+    text = GOLDSRC.replace(old, new, 1)
+    assert text != GOLDSRC
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # never a numpy overflow warning
+        with pytest.raises(MeshFormatError, match="too large") as info:
+            smd.read(put(tmp_path, text))
+        assert info.value.line == line and what in str(info.value)
+        if what.startswith("bone"):
+            with pytest.raises(MeshFormatError, match="too large"):
+                smd.read_animation(put(tmp_path, text))
+        else:
+            assert smd.read_animation(put(tmp_path, text)).frame_count == 1  # vertices are not read
+        m = smd.read(put(tmp_path, GOLDSRC.replace("0 0 0 0 0 0 1 0 0", "0 1e150 0 0 0 0 1 0 0", 1)))
+        assert np.isfinite(m.mesh.diagonal())
+
+
+@pytest.mark.parametrize("codec", ["utf-8-sig", "utf-16", "utf-32"])
+def test_smd_with_a_byte_order_mark_is_read(tmp_path, codec):
+    text = GOLDSRC.replace("arm bone", "kar csont ő")
+    m = smd.read(put(tmp_path, text.encode(codec)))
+    assert m.skeleton.names == ["root", "kar csont ő"] and m.mesh.triangle_count == 2
+    with pytest.raises(MeshFormatError, match="UTF-16-LE text without a byte order mark"):
+        smd.read(put(tmp_path, text.encode("utf-16-le"), "plain16.smd"))
+
+
+def textured(tmp_path: Path, content: bytes = b"grail", name: str = "holygrail.tga") -> Model:
+    src = tmp_path / "src"
+    src.mkdir(exist_ok=True)
+    (src / name).write_bytes(content)
+    return smd.read(put(src, GOLDSRC.replace("skin.bmp", name)))
+
+
+def test_a_second_lod_in_the_same_folder_copies_nothing_and_says_nothing(tmp_path, caplog):
+    model = textured(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    with caplog.at_level(logging.WARNING):
+        smd.write(model, out / "lod1.smd")
+        smd.write(model, out / "lod2.smd")
+    assert caplog.text == ""
+    assert sorted(p.name for p in out.iterdir()) == ["holygrail.tga", "lod1.smd", "lod2.smd"]
+    assert smd.read(out / "lod2.smd").materials[0].texture == out / "holygrail.tga"
+
+
+def test_a_different_texture_of_the_same_name_is_not_replaced_but_copied_beside_it(tmp_path, caplog):
+    model = textured(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "HolyGrail.TGA").write_bytes(b"another grail")  # case-insensitively the same name
+    with caplog.at_level(logging.WARNING):
+        smd.write(model, out / "lod1.smd")
+    assert (out / "HolyGrail.TGA").read_bytes() == b"another grail"
+    assert (out / "holygrail_1.tga").read_bytes() == b"grail"
+    assert "HolyGrail.TGA already exists with other content" in caplog.text
+    back = smd.read(out / "lod1.smd")
+    assert (
+        back.materials[0].name == "holygrail_1.tga" and back.materials[0].texture == out / "holygrail_1.tga"
+    )
+    caplog.clear()
+    smd.write(model, out / "lod2.smd")  # the copy made the first time is used again
+    assert sorted(p.name for p in out.iterdir()) == [
+        "HolyGrail.TGA",
+        "holygrail_1.tga",
+        "lod1.smd",
+        "lod2.smd",
+    ]
+
+
+def test_textures_of_materials_without_triangles_are_not_copied(tmp_path):
+    model = textured(tmp_path)
+    (tmp_path / "src" / "unused.bmp").write_bytes(b"unused")
+    model.materials.append(Material("unused.bmp", tmp_path / "src" / "unused.bmp", "unused.bmp"))
+    model.mesh.material_ids[:] = 1  # "holygrail.tga" has no triangle left
+    out = tmp_path / "out"
+    out.mkdir()
+    smd.write(model, out / "lod.smd")
+    assert sorted(p.name for p in out.iterdir()) == ["lod.smd", "unused.bmp"]
+
+
+def test_an_animation_smd_loads_with_its_whole_animation(tmp_path):
+    text = NODES.replace("time 0\n", "time 3\n") + (
+        "skeleton\ntime 0\n0 1 2 3 0.1 0.2 0.3\ntime 1\n1 4 5 6 0 0 1.25\ntime 3\n2 7 8 9 0.5 0 0\nend\n"
+    )
+    src = put(tmp_path, text, "idle.smd")
+    model = load(src)
+    anim = smd.read_animation(src)
+    assert model.mesh.triangle_count == 0 and [a.name for a in model.animations] == ["idle"]
+    assert model.animations[0].frame_count == anim.frame_count == 4
+    out = tmp_path / "again.smd"
+    smd.write(model, out, animation="idle")
+    back = smd.read_animation(out)
+    np.testing.assert_array_equal(back.translations, anim.translations)
+    np.testing.assert_array_equal(back.rotations, anim.rotations)
+    assert back.bone_names == anim.bone_names
+
+
+def test_corpus_animations_load_with_every_frame(corpus, tmp_path):
+    for name in ("goldsrc-dwarf/run.SMD", "source-goblin/Goblin_Anim.smd"):
+        model = load(corpus / name)
+        anim = smd.read_animation(corpus / name)
+        assert [a.frame_count for a in model.animations] == [anim.frame_count]
+        out = tmp_path / "out.smd"
+        smd.write(model, out, animation=model.animations[0].name)
+        back = smd.read_animation(out)
+        np.testing.assert_array_equal(back.translations, anim.translations)
+        np.testing.assert_array_equal(back.rotations, anim.rotations)

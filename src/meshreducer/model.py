@@ -39,10 +39,18 @@ class Material:
     texture: Path | None = None  # resolved path of an existing image file, or None
     texture_name: str | None = None  # the texture as the file named it (None when it named none)
     diffuse: tuple[float, float, float] = (0.8, 0.8, 0.8)
+    # MTL statements this program does not use (Ns, Ka, illum, map_Bump, ...), as the file wrote them,
+    # in file order: written back after the ones the writer makes. Empty for other formats.
+    extra_mtl: list[str] = field(default_factory=list)
+    # The files that texture statements of `extra_mtl` name, as found when read: name as written -> path.
+    extra_textures: dict[str, Path] = field(default_factory=dict)
 
     @property
     def texture_found(self) -> bool:
         return self.texture is not None
+
+    def copy(self) -> Material:
+        return replace(self, extra_mtl=list(self.extra_mtl), extra_textures=dict(self.extra_textures))
 
 
 @dataclass
@@ -146,6 +154,29 @@ class Mesh:
             assert self.bone_ids.shape[0] == n
 
 
+def bone_depths(parents: np.ndarray) -> np.ndarray:
+    """Depth of each bone below its root (0 for a root, whose parent is -1): the one bone order of the
+    package. ValueError for a parent that is not a bone, or a parent cycle."""
+    parents = np.asarray(parents, dtype=np.int64).reshape(-1)
+    b = len(parents)
+    if b and (parents.min() < -1 or parents.max() >= b):
+        raise ValueError("a bone's parent is not a bone of the skeleton")
+    depth = np.full(b, -1, dtype=np.int64)
+    for i in range(b):  # per bone, not per vertex: skeletons have tens of bones
+        chain = []
+        j = i
+        while j >= 0 and depth[j] < 0:  # up to a root, or to a bone whose depth is known
+            chain.append(j)
+            j = int(parents[j])
+            if len(chain) > b:
+                raise ValueError("skeleton has a parent cycle")
+        d = -1 if j < 0 else depth[j]
+        for k in reversed(chain):
+            d += 1
+            depth[k] = d
+    return depth
+
+
 @dataclass
 class Skeleton:
     """Bones with parents and the reference (bind) pose, one row per bone."""
@@ -169,21 +200,7 @@ class Skeleton:
 
     def topological_order(self) -> np.ndarray:
         """Bone indices so that every parent comes before its children (files do not promise it)."""
-        b = len(self.names)
-        depth = np.full(b, -1, dtype=np.int64)
-        for i in range(b):  # per bone, not per vertex: skeletons have tens of bones
-            chain = []
-            j = i
-            while j >= 0 and depth[j] < 0:
-                chain.append(j)
-                j = int(self.parents[j])
-                if len(chain) > b:
-                    raise ValueError("skeleton has a parent cycle")
-            d = -1 if j < 0 else depth[j]
-            for k in reversed(chain):
-                d += 1
-                depth[k] = d
-        return np.argsort(depth, kind="stable").astype(np.int32)
+        return np.argsort(bone_depths(self.parents), kind="stable").astype(np.int32)
 
     def index(self, name: str) -> int:
         """Index of a bone by name: exact match first, then case-insensitive (as studiomdl does)."""
@@ -301,7 +318,7 @@ class Model:
     def copy(self) -> Model:
         return Model(
             self.mesh.copy(),
-            [replace(m) for m in self.materials],
+            [m.copy() for m in self.materials],
             None if self.skeleton is None else self.skeleton.copy(),
             list(self.animations),
             self.source,
@@ -312,7 +329,7 @@ class Model:
     def with_mesh(self, mesh: Mesh) -> Model:
         """A model with the same materials, skeleton and animations around a new mesh."""
         return replace(
-            self, mesh=mesh, materials=[replace(m) for m in self.materials], animations=list(self.animations)
+            self, mesh=mesh, materials=[m.copy() for m in self.materials], animations=list(self.animations)
         )
 
     def add_animations(self, animations: Iterable[Animation]) -> None:

@@ -14,7 +14,7 @@ from pathlib import Path
 from .._logging import collapse_repeats, summarised
 from ..errors import MeshFormatError
 from ..model import Animation, Model
-from . import mtl, obj, smd
+from . import mtl, obj, smd, textures
 
 Reader = Callable[[Path], Model]
 Writer = Callable[..., None]
@@ -24,7 +24,7 @@ FORMATS: dict[str, tuple[str, Reader, Writer]] = {
     ".smd": ("smd", smd.read, smd.write),
 }
 
-for _module in (obj, mtl, smd):
+for _module in (obj, mtl, smd, textures):
     collapse_repeats(_module.log)
 
 

@@ -32,7 +32,7 @@ BINARY = 1  # a control byte: not a text file
 BAD_NUMBER = 2
 NOT_FINITE = 3
 TOO_FEW_NUMBERS = 4
-BAD_INDEX = 5  # a face corner that is not int, int/int, int//int or int/int/int
+BAD_INDEX = 5  # a face corner not int, int/int, int//int or int/int/int (empty trailing fields allowed)
 INDEX_ZERO = 6
 V_RANGE = 7
 VT_RANGE = 8
@@ -360,7 +360,8 @@ def parse_statements(data, starts, ends, kinds, counts):
                 triangles[it, 2] = first + j
                 it += 1
             continue
-        # v (x y z [w] or x y z r g b), vt (u [v [w]]), vn (x y z): extra values are ignored
+        # v (x y z [w] or x y z r g b), vt (u [v [w]]), vn (x y z): the values after the ones kept
+        # are not read at all (not even checked: exporters write "nan" vertex colours)
         if kind == V:
             want = 3
             need = 3
@@ -383,18 +384,19 @@ def parse_statements(data, starts, ends, kinds, counts):
                 error[2] = s
                 error[3] = e
                 break
-            if found < want:
-                if status == 1:
-                    slow_slots = _grow(slow_slots, n_slow + 1)
-                    slow_slots[n_slow] = base + found
-                    n_slow += 1
-                    slow_text = _grow(slow_text, slow_len + (e - s) + 1)
-                    slow_text[slow_len : slow_len + (e - s)] = data[s:e]
-                    slow_text[slow_len + (e - s)] = 32
-                    slow_len += e - s + 1
-                else:
-                    floats[base + found] = value
+            if status == 1:
+                slow_slots = _grow(slow_slots, n_slow + 1)
+                slow_slots[n_slow] = base + found
+                n_slow += 1
+                slow_text = _grow(slow_text, slow_len + (e - s) + 1)
+                slow_text[slow_len : slow_len + (e - s)] = data[s:e]
+                slow_text[slow_len + (e - s)] = 32
+                slow_len += e - s + 1
+            else:
+                floats[base + found] = value
             found += 1
+            if found == want:
+                break
             s, e = _next_token(data, e, end)
         if error[0] != OK:
             break
@@ -424,7 +426,9 @@ def parse_statements(data, starts, ends, kinds, counts):
 
 @jit
 def _parse_corner(data, s, e, iv, ivt, ivn, nv, nvt, nvn):
-    """(code, v, vt, vn) of one face corner data[s:e] (v, v/vt, v//vn or v/vt/vn), 0-based, -1 if absent."""
+    """(code, v, vt, vn) of one face corner data[s:e] (v, v/vt, v//vn or v/vt/vn), 0-based, -1 if absent.
+    Empty trailing fields are no field: ``1/``, ``1//`` mean ``1`` and ``2/2/`` means ``2/2`` (as
+    trimesh and most readers take them)."""
     value, i, ok = _read_int(data, s, e)
     if not ok:
         return BAD_INDEX, -1, -1, -1
@@ -446,17 +450,17 @@ def _parse_corner(data, s, e, iv, ivt, ivn, nv, nvt, nvn):
             rt = _resolve(value, ivt, nvt)
             if rt < 0:
                 return VT_RANGE, -1, -1, -1
-        elif i >= e:  # "1/"
-            return BAD_INDEX, -1, -1, -1
         if i < e:  # at the second slash
-            value, i, ok = _read_int(data, i + 1, e)
-            if not ok or i != e:
-                return BAD_INDEX, -1, -1, -1
-            if value == 0:
-                return INDEX_ZERO, -1, -1, -1
-            rn = _resolve(value, ivn, nvn)
-            if rn < 0:
-                return VN_RANGE, -1, -1, -1
+            i += 1
+            if i < e:
+                value, i, ok = _read_int(data, i, e)
+                if not ok or i != e:
+                    return BAD_INDEX, -1, -1, -1
+                if value == 0:
+                    return INDEX_ZERO, -1, -1, -1
+                rn = _resolve(value, ivn, nvn)
+                if rn < 0:
+                    return VN_RANGE, -1, -1, -1
     return OK, rv, rt, rn
 
 

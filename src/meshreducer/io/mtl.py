@@ -1,6 +1,11 @@
 """Wavefront MTL material libraries: read `newmtl`, `Kd`, `map_Kd` (and the `mmap_Kd` real exporters
 write), find texture files the way artists' folders need it, write them back.
 
+The statements this program does not use (`Ns`, `Ka`, `Ks`, `Ke`, `Ni`, `d`, `illum`, `map_Bump`, ...)
+are kept on each `Material` as the file wrote them (`Material.extra_mtl`) and written back after the
+ones the writer makes, so a round trip loses nothing; the files their texture statements name are
+looked up when read (`Material.extra_textures`) and named again relative to the written MTL.
+
 Texture statements carry options before the file name, and some exporters (Maya's `bump X.png -bm 1`)
 put them after it; each option has a known number of arguments, so whatever is left is the file name,
 spaces included. Texture files are looked up relative to the MTL file, case-insensitively, with
@@ -12,11 +17,12 @@ from __future__ import annotations
 import logging
 import os
 import re
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
 from .._logging import more_hint
 from ..model import Material
+from ._common import byte_order_mark, utf16_without_bom
 
 log = logging.getLogger(__name__)
 
@@ -38,6 +44,10 @@ TEXTURE_OPTIONS: dict[str, tuple[int, int]] = {
 }
 
 DIFFUSE_MAPS = ("map_kd", "mmap_kd")  # the second is a misspelling Maya exports write
+# Statements the writer makes itself: never carried over from `Material.extra_mtl` (no duplicates).
+WRITTEN = ("newmtl", "kd", *DIFFUSE_MAPS)
+# Texture statements besides map_* and mmap_*: their file names are relative to the MTL file.
+_OTHER_TEXTURE_STATEMENTS = ("bump", "disp", "decal", "refl", "norm")
 
 _TOKEN = re.compile(r"\S+")
 
@@ -51,6 +61,27 @@ def decode_text(raw: bytes, where: str) -> str:
         return raw.decode("latin-1")
 
 
+def decode_file(raw: bytes, where: str) -> str:
+    """The text of a whole MTL file: as its byte order mark says (UTF-8, UTF-16 or UTF-32), else as
+    `decode_text`. UTF-16 without a mark is recognised, read, and warned about (MTL problems are
+    warnings: a model whose materials cannot be read is still a model)."""
+    bom = byte_order_mark(raw)
+    if bom is not None:
+        codec, skip = bom
+        return raw[skip:].decode(codec, errors="replace")
+    encoding = utf16_without_bom(raw) if b"\x00" in raw[:4096] else None
+    if encoding is not None:
+        log.warning("%s: %s text without a byte order mark; read as %s", where, encoding, encoding)
+        return raw.decode(encoding.lower(), errors="replace")
+    return decode_text(raw, where)
+
+
+def is_texture_statement(keyword: str) -> bool:
+    """Whether an MTL statement names a texture file (map_Kd, map_Bump, bump, refl, ...)."""
+    keyword = keyword.lower()
+    return keyword.startswith(("map_", "mmap_")) or keyword in _OTHER_TEXTURE_STATEMENTS
+
+
 def _is_number(token: str) -> bool:
     try:
         float(token)
@@ -61,6 +92,12 @@ def _is_number(token: str) -> bool:
 
 def split_texture_statement(arguments: str) -> tuple[str, dict[str, list[str]]]:
     """(file name, options) of the arguments of a `map_*`/`bump` statement, options before or after."""
+    (start, end), options = _texture_name_span(arguments)
+    return arguments[start:end], options
+
+
+def _texture_name_span(arguments: str) -> tuple[tuple[int, int], dict[str, list[str]]]:
+    """((start, end) of the file name in `arguments`, (0, 0) when there is none; options)."""
     tokens = list(_TOKEN.finditer(arguments))
     options: dict[str, list[str]] = {}
     name_spans: list[tuple[int, int]] = []
@@ -81,8 +118,8 @@ def split_texture_statement(arguments: str) -> tuple[str, dict[str, list[str]]]:
         options[word.lower()] = args
         i = j
     if not name_spans:
-        return "", options
-    return arguments[name_spans[0][0] : name_spans[-1][1]], options
+        return (0, 0), options
+    return (name_spans[0][0], name_spans[-1][1]), options
 
 
 def _child_case_insensitive(folder: Path, name: str) -> Path | None:
@@ -156,7 +193,7 @@ def read_mtl(path: Path, search_folders: Sequence[Path] = ()) -> list[Material]:
     except OSError as exc:
         log.warning("%s: cannot read material library: %s", path, exc.strerror or exc)
         return []
-    text = decode_text(raw, str(path)).replace("\r\n", "\n").replace("\r", "\n")
+    text = decode_file(raw, str(path)).replace("\r\n", "\n").replace("\r", "\n")
     folders = [Path(path).parent, *[f for f in search_folders if f != Path(path).parent]]
     materials: dict[str, Material] = {}
     current: Material | None = None
@@ -189,6 +226,13 @@ def read_mtl(path: Path, search_folders: Sequence[Path] = ()) -> list[Material]:
         elif current is None:
             if keyword in ("kd", *DIFFUSE_MAPS):
                 log.warning("%s: %r before any newmtl is ignored", where, keyword)
+        elif keyword not in WRITTEN:  # Ns, Ka, illum, map_Bump, ...: kept as written
+            current.extra_mtl.append(stripped)
+            if is_texture_statement(keyword):
+                (s, e), _ = _texture_name_span(rest)
+                found = find_file(rest[s:e], folders) if e > s else None
+                if found is not None:
+                    current.extra_textures[rest[s:e]] = found
         elif keyword == "kd":
             values = rest.split()
             try:
@@ -257,12 +301,41 @@ def texture_reference(texture: Path, folder: Path) -> str:
         return Path(texture).resolve().as_posix()
 
 
-def format_mtl(materials: Sequence[Material], texture_names: Sequence[str | None]) -> str:
-    """The text of an MTL file: one `newmtl` per material with its `Kd` and, where given, `map_Kd`."""
+def extra_statements(material: Material, refer: Callable[[Path], str]) -> list[str]:
+    """`material.extra_mtl` as the written MTL is to hold it: the statements the writer makes itself
+    dropped (no second `map_Kd`), line breaks made blanks, and the file a texture statement names,
+    where it was found, named as `refer(path)` says (relative to the written file, or a copy)."""
+    out = []
+    for line in material.extra_mtl:
+        line = " ".join(line.splitlines()).strip()
+        keyword, _, rest = line.replace("\t", " ").partition(" ")
+        if not line or keyword.lower() in WRITTEN:
+            continue
+        if is_texture_statement(keyword):
+            rest = line[len(keyword) :].strip()
+            (s, e), _ = _texture_name_span(rest)
+            found = material.extra_textures.get(rest[s:e]) if e > s else None
+            if found is not None and Path(found).is_file():
+                line = f"{keyword} {rest[:s]}{refer(Path(found))}{rest[e:]}"
+        out.append(line)
+    return out
+
+
+def format_mtl(
+    materials: Sequence[Material],
+    texture_names: Sequence[str | None],
+    extras: Sequence[Sequence[str]] | None = None,
+) -> str:
+    """The text of an MTL file: one `newmtl` per material with its `Kd` and, where given, `map_Kd`,
+    then its `extras` (see `extra_statements`; by default its `extra_mtl` without the statements
+    written above)."""
+    if extras is None:
+        extras = [extra_statements(m, lambda p: p.as_posix()) for m in materials]
     out = ["# written by MeshReducer\n"]
-    for material, texture in zip(materials, texture_names, strict=True):
+    for material, texture, more in zip(materials, texture_names, extras, strict=True):
         r, g, b = (float(c) for c in material.diffuse)
         out.append(f"\nnewmtl {material.name}\nKd {r!r} {g!r} {b!r}\n")
         if texture:
             out.append(f"map_Kd {texture}\n")
+        out.extend(line + "\n" for line in more)
     return "".join(out)

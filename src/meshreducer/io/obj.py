@@ -10,6 +10,13 @@ MeshReducer did. Smoothing groups (`s`) are not kept: missing normals are comput
 angle weighted, `geometry.vertex_normals`) over corners that share a `v`. Texture coordinates are kept
 as written (OBJ's v axis points up the image).
 
+Where files differ from the letter of the format, the reader takes what other readers (trimesh) take:
+the values of a `v` after x, y, z (w, vertex colours, "nan" colours included) are not read at all;
+empty trailing fields of a face corner are no field (``1//`` is ``1``, ``2/2/`` is ``2/2``); a byte
+order mark says the encoding (UTF-8, UTF-16 or UTF-32). What it refuses, it refuses naming the line
+and saying which value it could not take; coordinates beyond ±`_common.MAX_COORDINATE` are refused
+so that later squares and sums stay finite.
+
 Writing puts the `.mtl` beside the `.obj` (same stem); both go through `atomic_write`. Numbers are
 written with Python's shortest round-trip repr, so a round trip keeps every value exactly.
 """
@@ -31,7 +38,17 @@ from ..geometry import vertex_normals
 from ..model import Material, Mesh, Model
 from . import _objscan as scan
 from ._atomic import atomic_write
-from .mtl import decode_text, find_file, format_mtl, log_missing_textures, read_mtl, texture_reference
+from ._common import MAX_COORDINATE, first_huge, to_utf8, utf16_without_bom
+from .mtl import (
+    decode_text,
+    extra_statements,
+    find_file,
+    format_mtl,
+    log_missing_textures,
+    read_mtl,
+    texture_reference,
+)
+from .textures import copy_texture
 
 log = logging.getLogger(__name__)
 
@@ -96,7 +113,8 @@ def _read_bytes(path: Path) -> bytes:
         raise MeshFormatError(f"cannot read the file: {exc.strerror or exc}", path) from None
     if data.startswith(b"PK\x03\x04"):
         raise MeshFormatError("a zip archive, not an OBJ file", path, 1)
-    if data.startswith(b"\xef\xbb\xbf"):  # UTF-8 byte order mark; blanks keep the offsets
+    data, encoding = to_utf8(data)  # UTF-16/32 with a byte order mark become UTF-8
+    if encoding == "utf-8":  # UTF-8 byte order mark; blanks keep the offsets
         data = b"   " + data[3:]
     if b"\n" not in data and b"\r" in data:  # classic Mac line ends
         data = data.replace(b"\r", b"\n")
@@ -122,16 +140,35 @@ def _parse(path: Path, data: bytes) -> _Elements:
     buffer = np.frombuffer(data, dtype=np.uint8)
     text, starts, ends, lines, kinds, counts, error = scan.split_statements(buffer)
     if error[0] != scan.OK:
+        encoding = utf16_without_bom(data)
+        if encoding is not None:
+            raise MeshFormatError(
+                f"{encoding} text without a byte order mark, which cannot be told from binary data; "
+                "save it as UTF-8 (or as UTF-16 with a byte order mark)",
+                path,
+                1,
+            )
         byte = data[int(error[2])]
         raise MeshFormatError(f"binary data (byte 0x{byte:02x}), not a text OBJ file", path, int(error[1]))
     floats, corner_v, corner_vt, corner_vn, corner_tris, other_tris, slow_text, slow_slots, error = (
         scan.parse_statements(text, starts, ends, kinds, counts)
     )
     if error[0] != scan.OK:
-        raise _statement_error(path, data, error, lines, kinds, counts)
+        raise _statement_error(path, data, error, starts, lines, kinds, counts)
     nv, nvt, nvn = int(counts[scan.V]), int(counts[scan.VT]), int(counts[scan.VN])
     if len(slow_slots):
         _read_slow_numbers(path, floats, slow_text, slow_slots, lines, kinds, nv, nvt)
+    huge = first_huge(floats[: nv * 3].reshape(nv, 3))
+    if huge >= 0:
+        statement = int(np.flatnonzero(kinds == scan.V)[huge])
+        row = floats[huge * 3 : huge * 3 + 3]
+        value = row[np.argmax(np.abs(row))]
+        raise MeshFormatError(
+            f"vertex coordinate {value:g} is too large: this reader takes coordinates up to "
+            f"±{MAX_COORDINATE:g} (their squares and sums must stay finite)",
+            path,
+            _physical_line(lines, statement),
+        )
     others = np.flatnonzero(kinds == scan.OTHER)
     return _Elements(
         floats[: nv * 3].reshape(nv, 3),
@@ -162,6 +199,9 @@ def _weld(e: _Elements, material_ids: np.ndarray) -> Mesh:
     normals = np.zeros((len(triplets), 3))
     has_normal = triplets[:, 2] >= 0
     normals[has_normal] = e.normals[triplets[has_normal, 2]]
+    if e.normals.size and np.abs(e.normals).max() > MAX_COORDINATE:  # a huge 'vn': keep its direction
+        big = np.abs(normals).max(axis=1) > MAX_COORDINATE  # without a squared overflow in the norm
+        normals[big] /= np.abs(normals[big]).max(axis=1)[:, None]
     length = np.linalg.norm(normals, axis=1)
     usable = has_normal & (length > 0) & np.isfinite(length)
     # unit normals keep the file's values (a round trip must not move them by an ulp); others are scaled
@@ -178,23 +218,58 @@ def _physical_line(lines: np.ndarray, statement: int) -> int:
     return int(lines[statement])
 
 
-def _statement_error(path, data, error, lines, kinds, counts) -> MeshFormatError:
+# The values of each statement that are read, and what the reader makes of the rest.
+_COLUMNS = {scan.V: ("x", "y", "z"), scan.VT: ("u", "v"), scan.VN: ("x", "y", "z")}
+_READ = {
+    scan.V: "x, y and z must be numbers; the values after them (w, a vertex colour) are not read",
+    scan.VT: "u and v must be numbers; a w after them is not read",
+    scan.VN: "x, y and z of a normal must be numbers",
+}
+_CORNER_FIELDS = ("vertex", "texture coordinate", "normal")
+
+
+def _column(data: bytes, start: int, token_start: int, kind: int) -> str:
+    """Which value of its statement the token at `token_start` is ("the y of a 'v' statement")."""
+    before = data[start:token_start].replace(b"\\", b" ").split()
+    index = len(before) - 1  # the first word is the keyword
+    names = _COLUMNS[kind]
+    name = names[index] if 0 <= index < len(names) else f"value {index + 1}"
+    return name
+
+
+def _corner_problem(token: str) -> str:
+    """What is wrong with a face corner the kernel refused (the error path only)."""
+    fields = token.split("/")
+    if len(fields) > 3:
+        return f"it has {len(fields)} fields separated by '/'"
+    for name, field in zip(_CORNER_FIELDS, fields, strict=False):
+        if name == "vertex" and not field:
+            return "its vertex index is missing"
+        if field and not re.fullmatch(r"[+-]?[0-9]{1,18}", field):
+            return f"its {name} index {field!r} is not an integer"
+    return "it is not a list of integer indices"
+
+
+def _statement_error(path, data, error, starts, lines, kinds, counts) -> MeshFormatError:
     code, statement = int(error[0]), int(error[1])
     line = _physical_line(lines, statement)
     token = decode_text(data[int(error[2]) : int(error[3])], f"{path}:{line}")
     kind = int(kinds[statement])
     keyword = {scan.V: "v", scan.VT: "vt", scan.VN: "vn", scan.F: "f"}.get(kind, "?")
-    if code == scan.BAD_NUMBER:
-        message = f"malformed number {token!r} in a '{keyword}' statement"
-    elif code == scan.NOT_FINITE:
-        message = f"non-finite number {token!r} in a '{keyword}' statement"
+    if code in (scan.BAD_NUMBER, scan.NOT_FINITE):
+        column = _column(data, int(starts[statement]), int(error[2]), kind)
+        what = "malformed" if code == scan.BAD_NUMBER else "non-finite"
+        message = f"{what} number {token!r} as the {column} of a '{keyword}' statement ({_READ[kind]})"
     elif code == scan.TOO_FEW_NUMBERS:
         need = 1 if kind == scan.VT else 3
         message = f"'{keyword}' needs at least {need} number{'s' if need > 1 else ''}, found {int(error[2])}"
     elif code == scan.SHORT_FACE:
         message = f"a face needs at least 3 vertices, found {int(error[2])}"
     elif code == scan.BAD_INDEX:
-        message = f"malformed face corner {token!r} (expected v, v/vt, v//vn or v/vt/vn)"
+        message = (
+            f"malformed face corner {token!r}: {_corner_problem(token)} (a corner is v, v/vt, v//vn or "
+            "v/vt/vn, 1-based or negative indices; empty trailing fields such as '1//' are allowed)"
+        )
     elif code == scan.INDEX_ZERO:
         message = f"face corner {token!r} has index 0 (OBJ indices start at 1; negative ones count back)"
     else:
@@ -354,12 +429,13 @@ def write(model: Model, path: str | PathLike[str], *, copy_textures: bool = Fals
     with_uvs = bool(np.any(mesh.uvs))
     uvs, uv_of = _unique_rows(mesh.uvs) if with_uvs else (np.zeros((0, 2)), None)
 
-    textures = _texture_references(materials, path.parent, copy_textures)
+    used = np.bincount(mesh.material_ids, minlength=len(materials)) > 0 if materials else np.zeros(0, bool)
+    textures, extras = _texture_references(materials, used, path.parent, copy_textures)
     # The OBJ is written inside the MTL's atomic write: if anything fails, neither file is replaced.
     with contextlib.ExitStack() as stack:
         if materials:
             mtl_file = stack.enter_context(atomic_write(mtl_path, "w", encoding="utf-8", newline="\n"))
-            mtl_file.write(format_mtl(materials, textures))
+            mtl_file.write(format_mtl(materials, textures, extras))
         with atomic_write(path, "wb") as f:
             _write_obj(
                 f, mesh, materials, mtl_path.name, positions, position_of, uvs, uv_of, normals, normal_of
@@ -408,29 +484,26 @@ def _write_rows(f, row_format: str, rows: np.ndarray) -> None:
         f.write(((row_format * len(chunk)) % tuple(chunk.ravel().tolist())).encode())
 
 
-def _texture_references(materials: Sequence[Material], folder: Path, copy: bool) -> list[str | None]:
-    """What the written MTL calls each material's texture; copies the files when asked."""
+def _texture_references(
+    materials: Sequence[Material], used: np.ndarray, folder: Path, copy: bool
+) -> tuple[list[str | None], list[list[str]]]:
+    """What the written MTL calls each material's texture, and its other statements (`extra_mtl`, with
+    the texture files they name referred to the same way). With `copy`, the textures of materials
+    that triangles use are copied beside the written file (`textures.copy_texture`); those of unused
+    materials are referred to where they are."""
     references: list[str | None] = []
-    taken: dict[str, Path] = {}
-    for material in materials:
+    extras: list[list[str]] = []
+    for material, in_use in zip(materials, used, strict=True):
+
+        def refer(texture: Path, in_use: bool = bool(in_use)) -> str:
+            if copy and in_use:
+                return copy_texture(texture, folder).name
+            return texture_reference(texture, folder)
+
         texture = material.texture
         if texture is None or not Path(texture).is_file():
             references.append(material.texture_name)
-            continue
-        texture = Path(texture)
-        if not copy:
-            references.append(texture_reference(texture, folder))
-            continue
-        name = texture.name
-        stem, suffix = texture.stem, texture.suffix
-        n = 1
-        while name.lower() in taken and taken[name.lower()] != texture.resolve():
-            name = f"{stem}_{n}{suffix}"
-            n += 1
-        taken[name.lower()] = texture.resolve()
-        target = folder / name
-        if not (target.exists() and target.resolve() == texture.resolve()):
-            with atomic_write(target, "wb") as out:
-                out.write(texture.read_bytes())
-        references.append(name)
-    return references
+        else:
+            references.append(refer(Path(texture)))
+        extras.append(extra_statements(material, refer))
+    return references, extras

@@ -18,7 +18,10 @@ Decisions where the format is loose (what studiomdl does, or else the least surp
 
 - ``//`` anywhere outside quotes, and ``#`` at the start of a word, begin a comment; ``-1.#IND`` is
   therefore a bad number, not -1. Keywords are case-insensitive; blank lines are skipped everywhere.
-- Names are decoded as UTF-8, or latin-1 when that fails (exporters write the ANSI code page).
+- Names are decoded as UTF-8, or latin-1 when that fails (exporters write the ANSI code page). A
+  byte order mark says the encoding: UTF-8's is skipped, UTF-16/32 text is converted to UTF-8 first.
+- Vertex positions and bone translations beyond ±`_common.MAX_COORDINATE` (1e150) are refused with
+  their line: later squares and sums of them would overflow.
 - Frames are numbered from the smallest ``time`` value. A bone missing from a frame keeps its value
   from the previous frame; a skipped frame number holds the whole previous frame; a bone missing from
   the first frame gets zeros (the identity local transform) and a warning. A bone given twice in one
@@ -42,7 +45,7 @@ from __future__ import annotations
 
 import logging
 import os
-import shutil
+import re
 from os import PathLike
 from pathlib import Path
 
@@ -52,7 +55,9 @@ from .._jit import jit
 from ..errors import MeshFormatError
 from ..geometry import weld_rows
 from ..model import Animation, Material, Mesh, Model, Skeleton
-from ._atomic import atomic_write
+from ._atomic import atomic_write, folder_error
+from ._common import MAX_COORDINATE, first_huge, to_utf8, utf16_without_bom
+from .textures import copy_texture
 
 log = logging.getLogger(__name__)
 
@@ -845,7 +850,13 @@ def _raise(path: Path, data: bytes, status: np.ndarray) -> None:
         return text if len(text) <= 40 else text[:37] + "..."
 
     if code == E_BINARY:
-        msg = "binary data (a control byte), not a text SMD"
+        encoding = utf16_without_bom(data)
+        msg = (
+            f"{encoding} text without a byte order mark, which cannot be told from binary data; "
+            "save it as UTF-8 (or as UTF-16 with a byte order mark)"
+            if encoding is not None
+            else "binary data (a control byte), not a text SMD"
+        )
     elif code == E_NO_VERSION:
         msg = "not an SMD: expected 'version 1' as the first line"
     elif code == E_BAD_VERSION:
@@ -886,10 +897,34 @@ def _raise(path: Path, data: bytes, status: np.ndarray) -> None:
 
 
 def _read_bytes(path: Path) -> bytes:
+    """The file's bytes as the scanner reads them: a UTF-8 byte order mark blanked (the offsets of
+    names stay those of the file), UTF-16/32 text with a mark converted to UTF-8."""
     try:
-        return Path(path).read_bytes()
+        data = Path(path).read_bytes()
     except OSError as exc:
         raise MeshFormatError(f"cannot read: {exc.strerror or exc}", path) from None
+    data, encoding = to_utf8(data)
+    if encoding == "utf-8":
+        data = b"   " + data[3:]
+    return data
+
+
+def _check_coordinates(sc: _Scan, with_vertices: bool) -> None:
+    """Refuse vertex positions and bone translations beyond ±MAX_COORDINATE (see `_common`), naming
+    the first line that holds one."""
+    checks = [(sc.sk_t, sc.sk_line, "bone translation")]
+    if with_vertices:
+        checks.insert(0, (sc.v_val[:, :3], sc.v_line, "vertex coordinate"))
+    for values, lines, what in checks:
+        row = first_huge(values)
+        if row >= 0:
+            value = values[row][np.argmax(np.abs(values[row]))]
+            raise MeshFormatError(
+                f"{what} {value:g} is too large: this reader takes coordinates up to "
+                f"±{MAX_COORDINATE:g} (their squares and sums must stay finite)",
+                sc.path,
+                int(lines[row]),
+            )
 
 
 def _bone_lookup(sc: _Scan) -> tuple[np.ndarray, np.ndarray]:
@@ -1066,6 +1101,7 @@ def read(path: str | PathLike[str]) -> Model:
     """Read a reference SMD (a model) or an animation SMD (an empty mesh, the skeleton, one animation)."""
     path = Path(path)
     sc = _Scan(path, _read_bytes(path))
+    _check_coordinates(sc, with_vertices=True)
     if sc.vertexanimation_line:
         log.warning(
             "%s:%d: 'vertexanimation' block skipped (flex animation is not supported)",
@@ -1110,6 +1146,7 @@ def read_animation(path: str | PathLike[str]) -> Animation:
     """The skeleton frames of any SMD as an Animation named after the file (a reference gives 1 frame)."""
     path = Path(path)
     sc = _Scan(path, _read_bytes(path))
+    _check_coordinates(sc, with_vertices=False)
     names, parents, lookup = _bones(sc)
     frames = _frames(sc, lookup, len(names))
     if frames is None:
@@ -1137,24 +1174,58 @@ def _format_rows(fmt: str, values: np.ndarray) -> list[str]:
     return out
 
 
-def _safe_name(name: str, what: str, quoted: bool) -> str:
-    clean = name.replace("\r", " ").replace("\n", " ")
-    if quoted:
-        clean = clean.replace('"', "'")
+def _bone_name(name: str) -> str:
+    """A bone name as a nodes line can hold it: in quotes, on one line."""
+    clean = name.replace("\r", " ").replace("\n", " ").replace('"', "'")
     if not clean.strip():
         clean = "default"
-    elif not quoted and clean.strip().lower() == "end":
-        clean = clean + "_"  # a material line "end" would close the triangles block
     if clean != name:
-        log.warning("SMD %s name %r written as %r", what, name, clean)
+        log.warning("SMD bone name %r written as %r", name, clean)
     return clean
 
 
+# What both studiomdl versions do with a material line (GoldSrc's and Source's Grab_Triangles): the
+# whole line is the name, spaces included (Valve's own headcrab has "transparent section.bmp"); they
+# strip only trailing bytes that are not isgraph() (blanks, control characters) and take a line that
+# is exactly "end" for the end of the block. Source's reads lines with fgets into a 64-byte buffer and
+# skips a line whose strlen, its newline included, is 64 or more ("Unexpected data ..., need a texture
+# name"); GoldSrc's strcpy()s it into a 64-byte buffer, so such a name is no good for either.
+_MATERIAL_LINE_LIMIT = 64
+_TRAILING = "".join(map(chr, range(33))) + "\x7f"
+_CONTROL = re.compile(r"[\x00-\x08\x0a-\x1f\x7f]")  # everything below 32 but the tab, and DEL
+
+
+def _material_name(name: str) -> str:
+    """The material line written for `name`, with a warning for what studiomdl (or a reader of the
+    written file) would not take as it is."""
+    clean = _CONTROL.sub(" ", name)  # a line break would split the line; other control bytes read as binary
+    if clean != name:
+        log.warning("SMD material name %r has control characters; written as %r", name, clean)
+    stripped = clean.rstrip(_TRAILING)
+    if not stripped.strip():
+        log.warning("SMD material name %r is empty; written as 'default'", name)
+        return "default"
+    if stripped != clean:
+        log.warning(
+            "SMD material name %r ends in blanks, which studiomdl strips; written as %r", name, stripped
+        )
+    if stripped.lower() == "end":  # the line "end" closes the triangles block
+        log.warning("SMD material name %r would end the triangles block; written as %r", name, stripped + "_")
+        return stripped + "_"
+    size = len(stripped.encode("utf-8")) + 1  # + the line break, as fgets() keeps it
+    if size >= _MATERIAL_LINE_LIMIT:
+        log.warning(
+            "SMD material name %r is too long for studiomdl: a material line of %d bytes or more "
+            "(its line break included; this one has %d) is skipped by Source's and overflows GoldSrc's",
+            name,
+            _MATERIAL_LINE_LIMIT,
+            size,
+        )
+    return stripped
+
+
 def _nodes_text(names: list[str], parents: np.ndarray) -> str:
-    lines = [
-        f'{i} "{_safe_name(n, "bone", True)}" {int(p)}'
-        for i, (n, p) in enumerate(zip(names, parents, strict=True))
-    ]
+    lines = [f'{i} "{_bone_name(n)}" {int(p)}' for i, (n, p) in enumerate(zip(names, parents, strict=True))]
     return "nodes\n" + "".join(x + "\n" for x in lines) + "end\n"
 
 
@@ -1210,12 +1281,15 @@ def write(
     being the heaviest bone; `flavor="goldsrc"` writes the heaviest bone only. A model without a
     skeleton gets one root bone "root" holding every vertex. Numbers get 15 significant digits
     (``%.15g``): a value read from an SMD comes back unchanged, any other within 1e-15 relative.
-    Material names are written as they are (studiomdl looks ``name`` up, then ``name.bmp``); a name
-    with spaces gets a warning, an empty one or ``end`` is renamed (with a warning) so that the file
-    stays readable. studiomdl takes a material line for the texture's file name, so a material whose
+    Material names are written as they are, spaces included (studiomdl takes the whole line, looks
+    ``name`` up, then ``name.bmp``); a warning comes only for what studiomdl does not take as it is
+    (`_material_name`): trailing blanks (stripped), an empty name or ``end`` (renamed), a line of 64
+    bytes or more. studiomdl takes a material line for the texture's file name, so a material whose
     name does not name its texture (an OBJ's ``House:blinn3SG`` with ``House-diff.png``) is written
-    as the texture's file name; with `copy_textures`, a texture that the written file would not find
-    beside it is copied there, so the SMD and its textures make one folder that compiles.
+    as the texture's file name. With `copy_textures`, the textures of the materials that triangles
+    use are put beside the written file (`textures.copy_texture`: identical files are left alone, a
+    different file of the same name is never replaced, the copy gets another name), so the SMD and its
+    textures make one folder that compiles.
     """
     path = Path(path)
     if flavor not in ("source", "goldsrc"):
@@ -1239,14 +1313,14 @@ def write(
             translations=skeleton.translations,
             rotations=skeleton.rotations,
         )
+        links = _checked_links(model, skeleton, flavor, path)
+        lines = _material_lines(model, path.parent, copy_textures)
         parts.append(_nodes_text(skeleton.names, skeleton.parents))
         parts.append(_skeleton_text(skeleton.translations[None], skeleton.rotations[None]))
         if mesh.triangle_count:
-            parts.append(_triangles_text(model, skeleton, flavor, path))
+            parts.append(_triangles_text(model, links, flavor, lines))
     with atomic_write(path, "w", encoding="utf-8", newline="\n") as f:
         f.writelines(parts)
-    if copy_textures and animation is None:
-        _copy_textures(model.materials, path.parent)
 
 
 def _names_texture(name: str, texture: str) -> bool:
@@ -1265,32 +1339,55 @@ def _material_line(material: Material) -> str:
     return material.name
 
 
-def _copy_textures(materials: list[Material], folder: Path) -> None:
-    find = _texture_finder(folder)
-    for m in materials:
-        if m.texture is None or not m.texture.is_file():
+def _material_lines(model: Model, folder: Path, copy: bool) -> list[str]:
+    """The material line of each material. With `copy`, the textures of the materials that triangles
+    use are first put beside the written file (`textures.copy_texture`: a file of the same content
+    already there is used as it is, one of other content is never replaced), and a material line that
+    would not find its texture there (as `read` looks textures up) names the copy's file instead."""
+    materials = model.materials
+    used = np.bincount(model.mesh.material_ids[model.mesh.material_ids >= 0], minlength=len(materials))
+    copies: dict[int, Path] = {}
+    for i, m in enumerate(materials):
+        if not (copy and used[i] and m.texture is not None and m.texture.is_file()):
             continue
-        line = _material_line(m)
-        found = find(line)
-        if found is not None and found.resolve() == m.texture.resolve():
-            continue
-        if found is not None:
-            log.warning("%s: %s already exists; not replaced by %s", folder, found.name, m.texture)
-            continue
-        target = folder / (line if Path(line).suffix else line + m.texture.suffix)
         try:
-            shutil.copy2(m.texture, target)
+            copies[i] = copy_texture(m.texture, folder)
         except OSError as e:
-            log.warning("could not copy texture %s beside the SMD: %s", m.texture, e)
+            if not folder.is_dir():
+                raise folder_error(e, folder) from None
+            log.warning("could not copy texture %s beside the SMD: %s", m.texture, e.strerror or e)
+    find = _texture_finder(folder) if copies else None
+    lines = []
+    for i, m in enumerate(materials):
+        if not used[i]:  # no triangle names it: not written, nothing to warn about
+            lines.append(m.name)
+            continue
+        line = _material_name(_material_line(m))
+        copied = copies.get(i)
+        if copied is not None and find is not None:
+            found = find(line)
+            if found is None or not os.path.samefile(found, copied):
+                line = _material_name(copied.name)
+        lines.append(line)
+    return lines
 
 
-def _triangles_text(model: Model, skeleton: Skeleton, flavor: str, path: Path) -> str:
-    mesh = model.mesh
-    ids, ws = _vertex_links(mesh, flavor, model.skeleton is not None and len(model.skeleton) > 0)
+def _checked_links(
+    model: Model, skeleton: Skeleton, flavor: str, path: Path
+) -> tuple[np.ndarray, np.ndarray]:
+    ids, ws = _vertex_links(model.mesh, flavor, model.skeleton is not None and len(model.skeleton) > 0)
     if ids.size and (ids.min() < 0 or ids.max() >= len(skeleton)):
         raise MeshFormatError(
             f"cannot write vertex bone ids outside the skeleton's {len(skeleton)} bones", path
         )
+    return ids, ws
+
+
+def _triangles_text(
+    model: Model, links: tuple[np.ndarray, np.ndarray], flavor: str, material_lines: list[str]
+) -> str:
+    mesh = model.mesh
+    ids, ws = links
     n = mesh.vertex_count
     base = np.empty((n, 9))
     base[:, 0] = ids[:, 0]
@@ -1311,10 +1408,7 @@ def _triangles_text(model: Model, skeleton: Skeleton, flavor: str, path: Path) -
             vals[:, 10::2] = ids[rows, :c]
             vals[:, 11::2] = ws[rows, :c]
             lines[rows] = _format_rows(vertex_fmt + " %d" + f" %d {_F}" * int(c), vals)
-    names = [_safe_name(_material_line(m), "material", False) for m in model.materials] or ["default"]
-    for name in names:
-        if " " in name.strip() or "\t" in name:
-            log.warning("material name %r has spaces, which studiomdl does not accept", name)
+    names = material_lines or ["default"]
     names_arr = np.array([*names, "default"], dtype=object)
     mat = np.where((mesh.material_ids >= 0) & (mesh.material_ids < len(names)), mesh.material_ids, len(names))
     # grouped by material, in the model's order, so that a reader meets the materials in that order
