@@ -27,12 +27,12 @@ import json, logging, sys
 import numpy as np
 logging.basicConfig(level=logging.DEBUG, stream=sys.stderr, format="%(name)s %(message)s")
 import meshreducer
-from meshreducer import _pose_kernels as k
-assert k.bone_depths(np.array([-1, 0, 1])).tolist() == [0, 1, 2]
+from meshreducer import geometry as k
+assert k.canonical_bits(np.int64(-2**63)) == 0  # the bits of -0.0
 print(json.dumps({
     "package": meshreducer.__file__,
-    "hits": sum(k.bone_depths.stats.cache_hits.values()),
-    "misses": sum(k.bone_depths.stats.cache_misses.values()),
+    "hits": sum(k.canonical_bits.stats.cache_hits.values()),
+    "misses": sum(k.canonical_bits.stats.cache_misses.values()),
 }))
 """
 
@@ -98,7 +98,7 @@ def test_a_read_only_install_caches_its_kernels_in_the_users_cache_folder(instal
     assert (first["misses"], first["hits"]) == (1, 0)
     assert (second["misses"], second["hits"]) == (0, 1), "the second run compiled again"
     cached = list((home / ".cache" / "numba").rglob("*.nbi"))
-    assert any("bone_depths" in p.name for p in cached), cached
+    assert any("canonical_bits" in p.name for p in cached), cached
     assert not list((installed / "site-packages").rglob("__pycache__")), "wrote into the installed package"
 
 
@@ -121,8 +121,8 @@ def test_a_compile_is_logged_once_with_its_kernel_and_a_cache_load_is_not(tmp_pa
     compiling = [
         [line for line in r.stderr.splitlines() if line.startswith("meshreducer.kernels")] for r in runs
     ]
-    assert compiling[0][0] == "meshreducer.kernels compiling _pose_kernels.bone_depths"
-    assert compiling[0][1].startswith("meshreducer.kernels compiled _pose_kernels.bone_depths in ")
+    assert compiling[0][0] == "meshreducer.kernels compiling geometry.canonical_bits"
+    assert compiling[0][1].startswith("meshreducer.kernels compiled geometry.canonical_bits in ")
     assert len(compiling[0]) == 2, "nested compiles belong to their caller"
     assert compiling[1] == []
 

@@ -86,30 +86,6 @@ def _compose(a, b, out):
     out[3, 3] = 1.0
 
 
-@jit
-def bone_depths(parents):
-    """Depth of each bone below its root (0 for a root); -1 for bones on or below a parent cycle."""
-    b = parents.shape[0]
-    depth = np.full(b, -2, dtype=np.int64)  # -2: not known yet
-    chain = np.empty(b, dtype=np.int64)
-    for i in range(b):
-        n = 0
-        j = i
-        while j >= 0 and depth[j] == -2 and n < b:  # walk up to a root or a bone already known
-            chain[n] = j
-            n += 1
-            j = parents[j]
-        if j >= 0 and depth[j] < 0:  # b steps without a root (a cycle), or a known cycle above
-            for m in range(n):
-                depth[chain[m]] = -1
-            continue
-        d = -1 if j < 0 else depth[j]
-        for m in range(n - 1, -1, -1):
-            d += 1
-            depth[chain[m]] = d
-    return depth
-
-
 @jit(error_model="numpy")
 def pose_frames(translations, rotations, i0, i1, frac, euler, order, parents, reference_inverse, world, skin):
     """Fill world and skin (T, B, 4, 4) for T times given as frame pairs (i0, i1) and fractions frac.

@@ -26,7 +26,7 @@ import numpy as np
 from . import _pose_kernels as pose_kernels
 from . import _skin_kernels as kernels
 from .errors import SkeletonMismatchError
-from .model import Animation, Model, Skeleton, attach_animation
+from .model import Animation, Model, Skeleton, attach_animation, bone_depths
 
 Interpolation = Literal["slerp", "euler"]
 INTERPOLATIONS = ("slerp", "euler")
@@ -168,18 +168,6 @@ def _affine(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
     m[..., :3, 3] = translation
     m[..., 3, 3] = 1.0
     return m
-
-
-def bone_depths(parents: np.ndarray) -> np.ndarray:
-    """Depth of each bone (0 for a root, parent -1); ValueError for a parent out of range or a cycle."""
-    parents = np.ascontiguousarray(parents, dtype=np.int64)
-    b = len(parents)
-    if b and (parents.min() < -1 or parents.max() >= b):
-        raise ValueError("a bone's parent is not a bone of the skeleton")
-    depth = pose_kernels.bone_depths(parents)
-    if b and depth.min() < 0:
-        raise ValueError("skeleton has a parent cycle")
-    return depth
 
 
 def world_matrices(local: np.ndarray, parents: np.ndarray) -> np.ndarray:
@@ -347,7 +335,7 @@ def _evaluate(
         raise ValueError(f"animation {animation.name!r} has no frames")
     f = np.asarray(frames, dtype=np.float64)
     i0, i1, frac = _bracket(animation, f.reshape(-1))
-    order = np.argsort(bone_depths(skeleton.parents), kind="stable")
+    order = skeleton.topological_order()
     parents = skeleton.parents.astype(np.int64)
     b = len(skeleton)
     # the reference pose through the same kernel: a 1-frame animation whose "reference" is the identity
