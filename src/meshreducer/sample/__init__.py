@@ -70,6 +70,7 @@ def write(folder: str | PathLike[str]) -> dict[str, Path]:
     """Write the sample as files into `folder` (made if absent): the reference SMD, the walk's
     animation SMD and the texture. Returns their paths by kind: "reference", "animation", "texture"."""
     from ..io import smd
+    from ..io._atomic import atomic_write
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -79,7 +80,8 @@ def write(folder: str | PathLike[str]) -> dict[str, Path]:
         "animation": folder / f"{NAME}_{ANIMATION}.smd",
         "texture": folder / f"{NAME}.png",
     }
-    paths["texture"].write_bytes(TEXTURE_FILE.read_bytes())
+    with atomic_write(paths["texture"], "wb") as f:  # as every file written: atomic, the umask's mode
+        f.write(TEXTURE_FILE.read_bytes())
     smd.write(model, paths["reference"], flavor="source", copy_textures=False)
     smd.write(model, paths["animation"], flavor="source", animation=ANIMATION)
     return paths
