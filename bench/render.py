@@ -10,7 +10,7 @@ Per frame and mode it prints:
 - draw call: wall time of `Renderer.draw` returning (moderngl + driver command submission);
 - CPU prep: the CPU work outside OpenGL, `Renderer.frame_uniforms` (matrices, bone block packing);
 - upload/frame: bytes written to GPU buffers per frame (counted on moderngl.Buffer.write);
-- pose: `model.pose` (meshreducer.anim), which the viewer pays per frame too, listed apart.
+- pose: `meshreducer.pose_model`, which the viewer pays per frame too, listed apart.
 The side-by-side baseline is the same renderer skinning on the CPU and re-uploading positions and
 normals every frame (as the original 2017 program transformed every vertex on the CPU), forced by
 setting its bone-block limit to 0.
@@ -24,6 +24,8 @@ import time
 from pathlib import Path
 
 from _common import SHARED, big_obj
+
+from meshreducer import pose_model
 
 WARMUP = 3
 
@@ -59,7 +61,7 @@ def measure(ctx, renderer, model, gpu, camera, size, mode, frames, animation) ->
         for i in range(WARMUP + frames):
             t = (i / 30.0) % duration if duration else 0.0
             t0 = time.perf_counter()
-            bones = model.pose(animation, t) if animation is not None else None
+            bones = pose_model(model, animation, t) if animation is not None else None
             t1 = time.perf_counter()
             renderer.clear()
             t2 = time.perf_counter()

@@ -193,15 +193,15 @@ def bench_goblin(table: Table, corpus: Path, repeat: int) -> dict[str, float] | 
     )
     rates["bake"] = table.add(
         case,
-        "model.bake (poses + skinning), 800 frames",
+        "bake_model (poses + skinning), 800 frames",
         n * f,
-        measure(lambda: model.bake(a, None, frames=frames), repeat),
+        measure(lambda: anim.bake_model(model, a, None, frames=frames), repeat),
     )
     table.add(
         case,
-        "model.skin per frame (poses + skinning)",
+        "skin_model per frame (poses + skinning)",
         n * f,
-        measure(lambda: [model.skin(a, None, frame=i) for i in range(f)], max(1, repeat // 2)),
+        measure(lambda: [anim.skin_model(model, a, None, frame=i) for i in range(f)], max(1, repeat // 2)),
         "the viewer's path",
     )
     table.add(

@@ -132,12 +132,12 @@ def test_chain_with_a_quarter_turn_about_each_axis(chain):
     world = anim.pose_world(chain, chain.animations[0], 0.0)
     # origin b = Rz90 (1,0,0) = (0,1,0); origin c = Rz90 ((1,0,0) + Ry90 (1,0,0)) = Rz90 (1,0,-1) = (0,1,-1)
     np.testing.assert_allclose(world[:, :3, 3], [[0, 0, 0], [0, 1, 0], [0, 1, -1]], atol=1e-12)
-    positions, normals = chain.skin(0, 0.0)
+    positions, normals = anim.skin_model(chain, 0, 0.0)
     # the vertex is (0,1,0) in c's frame: Rz90 ((1,0,0) + Ry90 ((1,0,0) + Rx90 (0,1,0))) = Rz90 (2,0,-1) = (0,2,-1)
     np.testing.assert_allclose(positions, [[0, 2, -1]], atol=1e-12)
     # normal: Rz Ry Rx (0,0,1) = Rz Ry (0,-1,0) = Rz (0,-1,0) = (1,0,0)
     np.testing.assert_allclose(normals, [[1, 0, 0]], atol=1e-12)
-    matrices = chain.pose(0, 0.0)
+    matrices = anim.pose_model(chain, 0, 0.0)
     assert matrices.shape == (3, 4, 4)
     np.testing.assert_allclose(matrices[:, 3], np.tile([0, 0, 0, 1.0], (3, 1)))
 
@@ -161,7 +161,7 @@ def test_two_roots_listed_child_first():
         [[[Q, 0, 0], [0, 0, 0], [0, 0, 0]]],
     )
     model.add_animations([a])
-    positions, normals = model.skin(0, 0.0)
+    positions, normals = anim.skin_model(model, 0, 0.0)
     # a moves by +x; b turns 90 about x at (0,0,5): kid's origin (0,1,5) -> (0,0,6), (0,2,5) -> (0,0,7)
     np.testing.assert_allclose(positions, [[1, 0, 0], [0, 0, 6], [0, 0, 7]], atol=1e-12)
     np.testing.assert_allclose(normals, [[0, 1, 0], [0, 0, 1], [0, 0, 1]], atol=1e-12)
@@ -186,7 +186,7 @@ def _two_bone_model(weights) -> Model:
 
 
 def test_vertex_split_half_and_half():
-    positions, normals = _two_bone_model([0.5, 0.5]).skin(0, 0.0)
+    positions, normals = anim.skin_model(_two_bone_model([0.5, 0.5]), 0, 0.0)
     # halfway between (0,1,0) and (1,0,2); normals (0,1,0) and (1,0,0) blend and renormalise
     np.testing.assert_allclose(positions, [[0.5, 0.5, 1.0]], atol=1e-12)
     np.testing.assert_allclose(normals, [[math.sqrt(0.5), math.sqrt(0.5), 0]], atol=1e-12)
@@ -194,12 +194,12 @@ def test_vertex_split_half_and_half():
 
 def test_weights_summing_to_0_6_are_rescaled():
     # 0.36 / 0.24 act as 0.6 / 0.4: 0.6 (0,1,0) + 0.4 (1,0,2)
-    positions, _ = _two_bone_model([0.36, 0.24]).skin(0, 0.0)
+    positions, _ = anim.skin_model(_two_bone_model([0.36, 0.24]), 0, 0.0)
     np.testing.assert_allclose(positions, [[0.4, 0.6, 0.8]], atol=1e-12)
 
 
 def test_weights_summing_to_0_follow_the_first_link():
-    positions, _ = _two_bone_model([0.0, 0.0]).skin(0, 0.0)
+    positions, _ = anim.skin_model(_two_bone_model([0.0, 0.0]), 0, 0.0)
     np.testing.assert_allclose(positions, [[0, 1, 0]], atol=1e-12)
 
 
@@ -348,13 +348,15 @@ def test_bake_matches_skin_at_each_time(chain):
     )
     times = np.array([0.0, 0.01, 0.05, 0.09])
     seen = []
-    baked = chain.bake(0, times, progress=seen.append)
+    baked = anim.bake_model(chain, 0, times, progress=seen.append)
     assert baked.shape == (4, 1, 3)
     assert seen[-1] == 1.0
     for i, time in enumerate(times):
-        np.testing.assert_allclose(baked[i], chain.skin(0, time)[0], atol=1e-12)
+        np.testing.assert_allclose(baked[i], anim.skin_model(chain, 0, time)[0], atol=1e-12)
     np.testing.assert_allclose(
-        anim.bake_model(chain, chain.animations[0], frames=[1.5])[0], chain.skin(0, 0.05)[0], atol=1e-12
+        anim.bake_model(chain, chain.animations[0], frames=[1.5])[0],
+        anim.skin_model(chain, 0, 0.05)[0],
+        atol=1e-12,
     )
 
 
@@ -398,7 +400,7 @@ def test_posed_model_is_a_new_reference(chain):
     np.testing.assert_allclose(posed.skeleton.rotations, rot[1])
     np.testing.assert_allclose(chain.mesh.positions, [[2, 1, 0]])  # the input is untouched
     # at its own reference pose (frame 1) the posed copy skins to itself
-    np.testing.assert_allclose(posed.skin(0, None, frame=1)[0], posed.mesh.positions, atol=1e-12)
+    np.testing.assert_allclose(anim.skin_model(posed, 0, None, frame=1)[0], posed.mesh.positions, atol=1e-12)
     halfway = anim.posed_model(chain, "anim", 0.5 / 30)
     np.testing.assert_allclose(
         anim.reference_world(halfway.skeleton),
@@ -439,7 +441,7 @@ def test_reference_pose_skins_to_the_files_positions(corpus, reference, animatio
 def test_animated_frame_is_plausible_and_bones_stay_rigid(corpus, reference, animation, frame):
     model = _load(corpus, reference, animation)
     a = model.animations[1]
-    positions, normals = model.skin(a, None, frame=frame)
+    positions, normals = anim.skin_model(model, a, None, frame=frame)
     assert np.isfinite(positions).all() and np.isfinite(normals).all()
     used = np.unique(model.mesh.triangles)
     lo, hi = model.mesh.bbox()
@@ -497,7 +499,7 @@ def test_empty_batches(chain):
     chain.add_animations(
         [make_animation(["a", "b", "c"], [-1, 0, 1], np.zeros((2, 3, 3)), np.zeros((2, 3, 3)))]
     )
-    assert chain.bake(0, []).shape == (0, 1, 3)
+    assert anim.bake_model(chain, 0, []).shape == (0, 1, 3)
     assert anim.pose_model(chain, chain.animations[0], np.zeros(0)).shape == (0, 3, 4, 4)
 
 
@@ -506,7 +508,7 @@ def test_unknown_interpolation_is_an_error(chain):
         [make_animation(["a", "b", "c"], [-1, 0, 1], np.zeros((2, 3, 3)), np.zeros((2, 3, 3)))]
     )
     with pytest.raises(ValueError, match="interpolation"):
-        chain.pose(0, 0.0, interpolation="linear")
+        anim.pose_model(chain, 0, 0.0, interpolation="linear")
 
 
 @pytest.mark.corpus
@@ -527,10 +529,10 @@ def test_posed_dwarf_saved_as_a_new_reference(corpus, tmp_path):
     np.testing.assert_allclose(lo, plo, atol=tolerance)
     np.testing.assert_allclose(hi, phi, atol=tolerance)
     # frame 6 of run.SMD is the new file's reference pose: skinning it there leaves the mesh in place
-    positions, _ = again.skin(0, None, frame=6)
+    positions, _ = anim.skin_model(again, 0, None, frame=6)
     np.testing.assert_allclose(positions[used], again.mesh.positions[used], atol=tolerance)
     # and any other frame puts the new file's mesh where it puts the original's
-    back, _ = again.skin(0, None, frame=2.5)
-    expected = model.skin(run, None, frame=2.5)[0][np.unique(model.mesh.triangles)]
+    back, _ = anim.skin_model(again, 0, None, frame=2.5)
+    expected = anim.skin_model(model, run, None, frame=2.5)[0][np.unique(model.mesh.triangles)]
     np.testing.assert_allclose(back[used].min(axis=0), expected.min(axis=0), atol=tolerance)
     np.testing.assert_allclose(back[used].max(axis=0), expected.max(axis=0), atol=tolerance)

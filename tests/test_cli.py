@@ -100,7 +100,7 @@ def test_convert_posed_frame_differs_from_reference(corpus, tmp_path):
     assert code == 0, err
     posed = meshreducer.load(out)
     model = meshreducer.load(ref, animations=[run_smd])
-    expected, _ = model.skin(model.animations[0], 6 / model.animations[0].fps)
+    expected, _ = meshreducer.skin_model(model, model.animations[0], 6 / model.animations[0].fps)
     assert posed.mesh.triangle_count == model.mesh.triangle_count
     lo, hi = posed.mesh.bbox()
     np.testing.assert_allclose(lo, expected.min(axis=0), atol=1e-5)
@@ -177,7 +177,7 @@ def test_reduce_to_another_folder_keeps_textures_and_animations(corpus, tmp_path
     assert [m.name for m in lod.materials] == ["axe.bmp", "dwarf2.bmp"]
     assert all(m.texture is not None and m.texture.parent == out.parent for m in lod.materials)
     assert abs(lod.mesh.triangle_count - 948) <= 2
-    positions, _ = lod.skin(lod.animations[0], frame=6)
+    positions, _ = meshreducer.skin_model(lod, lod.animations[0], frame=6)
     assert np.isfinite(positions).all()
 
 
@@ -216,7 +216,7 @@ def test_demo_makes_the_samples_lods_with_no_file_of_the_user(tmp_path, gl_conte
         assert table[f"LOD{level}"][-1] == f"creature_lod{level}.smd"
         assert [m.name for m in lod.materials] == [m.name for m in reference.materials]
         np.testing.assert_allclose(lod.mesh.bone_weights.sum(axis=1), 1.0, atol=1e-5)
-        lod.skin("creature_walk", frame=20)  # the walk plays on every LOD
+        meshreducer.skin_model(lod, "creature_walk", frame=20)  # the walk plays on every LOD
     hausdorff = [float(table[f"LOD{i}"][6].rstrip("%")) for i in (1, 2, 3)]  # after "0.31 s"
     assert hausdorff == sorted(hausdorff) and 0 < hausdorff[0] < 1, "errors rise with the level"
     with Image.open(out / "creature_lods.png") as strip:

@@ -98,13 +98,13 @@ def test_walk_animation_loops(model):
 def test_animation_moves_vertices(model):
     diagonal = model.mesh.diagonal()
     rest = model.mesh.positions
-    posed, normals = model.skin(sample.ANIMATION, frame=MID_FRAME)
-    other, _ = model.skin(sample.ANIMATION, frame=MID_FRAME + 10)
+    posed, normals = meshreducer.skin_model(model, sample.ANIMATION, frame=MID_FRAME)
+    other, _ = meshreducer.skin_model(model, sample.ANIMATION, frame=MID_FRAME + 10)
     assert np.abs(posed - rest).max() > 0.05 * diagonal
     assert np.abs(posed - other).max() > 0.05 * diagonal
     np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-9)
     # it walks in place: the body stays where it is, feet stay near the ground
-    baked = model.bake(sample.ANIMATION, frames=np.arange(model.animation(0).frame_count))
+    baked = meshreducer.bake_model(model, sample.ANIMATION, frames=np.arange(model.animation(0).frame_count))
     assert np.abs(baked.mean(axis=1) - rest.mean(axis=0)).max() < 0.05 * diagonal
     assert baked[:, :, 2].min() > -0.01 * diagonal
 
@@ -288,8 +288,8 @@ def test_written_files_load_back(model, written):
     np.testing.assert_array_equal(anim.rotations, walk.rotations)
     # the same skin at a frame, corner by corner (the reader renumbers vertices by first use)
     tolerance = 1e-4 * model.mesh.diagonal()
-    ours = model.skin(sample.ANIMATION, frame=MID_FRAME)[0][model.mesh.triangles]
-    theirs = back.skin(anim, frame=MID_FRAME)[0][back.mesh.triangles]
+    ours = meshreducer.skin_model(model, sample.ANIMATION, frame=MID_FRAME)[0][model.mesh.triangles]
+    theirs = meshreducer.skin_model(back, anim, frame=MID_FRAME)[0][back.mesh.triangles]
     assert np.abs(ours - theirs).max() < tolerance
     np.testing.assert_array_equal(model.mesh.uvs[model.mesh.triangles], back.mesh.uvs[back.mesh.triangles])
 
@@ -316,5 +316,5 @@ def test_simplifies_with_valid_weights(model):
     assert (mesh.bone_weights >= 0).all()
     np.testing.assert_allclose(mesh.bone_weights.sum(axis=1), 1.0, atol=1e-9)
     assert (mesh.bone_ids >= 0).all() and (mesh.bone_ids < len(model.skeleton)).all()
-    positions, _ = lod.skin(sample.ANIMATION, frame=MID_FRAME)
+    positions, _ = meshreducer.skin_model(lod, sample.ANIMATION, frame=MID_FRAME)
     assert np.isfinite(positions).all()

@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import meshreducer
+
 pytest.importorskip("pytestqt")
 
 from meshreducer.app.display import start_xvfb, xcb_usable
@@ -182,9 +184,9 @@ def test_clock_loops_or_stops_at_the_last_frame(qapp):
     assert state.frame == 19.0 and not state.playing
     state.set_playing(True)  # playing a finished clip starts it again
     assert state.frame == 0.0 and state.playing
-    assert not np.allclose(state.bone_matrices(model), model.pose(0, 0.5))
+    assert not np.allclose(state.bone_matrices(model), meshreducer.pose_model(model, 0, 0.5))
     state.set_frame(15)
-    assert np.allclose(state.bone_matrices(model), model.pose(0, 0.5))
+    assert np.allclose(state.bone_matrices(model), meshreducer.pose_model(model, 0, 0.5))
 
 
 # ---- the window --------------------------------------------------------------------------------------

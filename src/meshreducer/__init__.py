@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 from . import simplify  # callable: meshreducer.simplify(model, ratio=...) runs simplify.api.simplify
+from .anim import bake_model, pose_model, skin_model
 from .errors import MeshFormatError, SimplifyError, SkeletonMismatchError
 from .io import load, load_animation, save
 from .model import Animation, Material, Mesh, Model, Skeleton
@@ -25,8 +26,11 @@ __all__ = [
     "Skeleton",
     "SkeletonMismatchError",
     "__version__",
+    "bake_model",
     "load",
     "load_animation",
+    "pose_model",
     "save",
     "simplify",
+    "skin_model",
 ]

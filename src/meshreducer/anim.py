@@ -374,7 +374,7 @@ def _evaluate(
 
 def pose_world(
     model: Model,
-    animation: Animation,
+    animation: Animation | str | int,
     time: float | np.ndarray | None = None,
     *,
     frame: float | np.ndarray | None = None,
@@ -384,28 +384,29 @@ def pose_world(
     """World matrices of the bones (B, 4, 4) at `time` or `frame` ((T, B, 4, 4) for T times): for drawing
     the skeleton (bone origins are ``[..., :3, 3]``)."""
     skeleton = _skeleton_of(model)
-    animation = _attached(animation, skeleton)
+    animation = _attached(model.animation(animation), skeleton)
     return pose_matrices(skeleton, animation, time, frame=frame, loop=loop, interpolation=interpolation)[0]
 
 
 def pose_model(
     model: Model,
-    animation: Animation,
+    animation: Animation | str | int,
     time: float | np.ndarray | None = None,
     *,
     frame: float | np.ndarray | None = None,
     loop: bool = True,
     interpolation: Interpolation = "slerp",
 ) -> np.ndarray:
-    """Skinning matrices (B, 4, 4) at `time` seconds or at `frame` (fractional allowed); (T, B, 4, 4) for T times."""
+    """Skinning matrices (B, 4, 4) of an attached animation (object, name or index) at `time` seconds or
+    at `frame` (fractional allowed); (T, B, 4, 4) for T times."""
     skeleton = _skeleton_of(model)
-    animation = _attached(animation, skeleton)
+    animation = _attached(model.animation(animation), skeleton)
     return pose_matrices(skeleton, animation, time, frame=frame, loop=loop, interpolation=interpolation)[1]
 
 
 def skin_model(
     model: Model,
-    animation: Animation,
+    animation: Animation | str | int,
     time: float | None = None,
     *,
     frame: float | None = None,
@@ -423,7 +424,7 @@ def skin_model(
 
 def bake_model(
     model: Model,
-    animation: Animation,
+    animation: Animation | str | int,
     times: Sequence[float] | np.ndarray | None = None,
     *,
     frames: Sequence[float] | np.ndarray | None = None,
@@ -434,7 +435,7 @@ def bake_model(
 ) -> np.ndarray:
     """Skinned positions (T, N, 3) at T times in seconds (or T frame numbers)."""
     skeleton = _skeleton_of(model)
-    animation = _attached(animation, skeleton)
+    animation = _attached(model.animation(animation), skeleton)
     f = np.atleast_1d(frame_at(animation, times, frame=frames, loop=loop))
     if f.ndim != 1:
         raise ValueError("times (or frames) must be a 1-D sequence")

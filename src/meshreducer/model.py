@@ -1,7 +1,8 @@
 """The one data model every part of MeshReducer shares: plain numpy arrays, struct of arrays.
 
 A `Model` is materials + an indexed triangle `Mesh` (+ skin weights) + a `Skeleton` + `Animation`s.
-It knows nothing of files (see `meshreducer.io`) nor of the GPU (see `meshreducer.render`).
+It knows nothing of files (see `meshreducer.io`), of animation evaluation (`meshreducer.anim`:
+`pose_model`, `skin_model`, `bake_model`) nor of the GPU (see `meshreducer.render`).
 
 Conventions (those of studiomdl and Blender Source Tools, see ``../shared/corpus/README.md``):
 - bone local matrix = T(x, y, z) · Rz(rz) · Ry(ry) · Rx(rx), angles in radians;
@@ -14,7 +15,6 @@ Conventions (those of studiomdl and Blender Source Tools, see ``../shared/corpus
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -348,26 +348,3 @@ class Model:
             if a.name == which:
                 return a
         raise KeyError(f"no animation named {which!r}; the model has {[a.name for a in self.animations]}")
-
-    # Animation evaluation lives in meshreducer.anim; these are the model-level entry points.
-    def pose(self, animation: Animation | str | int, time: float | None = None, **options) -> np.ndarray:
-        """Skinning matrices (B, 4, 4) at `time` seconds (or at ``frame=``)."""
-        from . import anim
-
-        return anim.pose_model(self, self.animation(animation), time, **options)
-
-    def skin(
-        self, animation: Animation | str | int, time: float | None = None, **options
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Skinned (positions, normals) at `time` seconds (or at ``frame=``)."""
-        from . import anim
-
-        return anim.skin_model(self, self.animation(animation), time, **options)
-
-    def bake(
-        self, animation: Animation | str | int, times: Sequence[float] | np.ndarray | None = None, **options
-    ) -> np.ndarray:
-        """Skinned positions (T, N, 3) for a batch of times (or of ``frames=``)."""
-        from . import anim
-
-        return anim.bake_model(self, self.animation(animation), times, **options)

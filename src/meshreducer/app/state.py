@@ -18,7 +18,7 @@ import numpy as np
 from PySide6.QtCore import QObject, Signal
 
 from .. import io as mio
-from ..anim import euler_to_matrix
+from ..anim import euler_to_matrix, pose_model
 from ..errors import MeshFormatError
 from ..model import Model
 from .worker import ReductionWorker, Simplifier
@@ -355,7 +355,7 @@ class ViewerState(QObject):
         """Skinning matrices for `model` now; None draws the reference pose."""
         if model.skeleton is None or self.animation is None or not model.animations:
             return None
-        return model.pose(self.animation_index, self.time)
+        return pose_model(model, self.animation_index, self.time)
 
     # ---- reduction ---------------------------------------------------------------------------------
 

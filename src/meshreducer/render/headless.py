@@ -13,6 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 from PIL import Image
 
+from ..anim import pose_model
 from ..model import Animation, Model
 from .camera import Camera
 from .renderer import Renderer
@@ -59,8 +60,8 @@ def pose_matrices(
             raise ValueError("a frame or a time needs an animation")
         return None
     if frame is not None:
-        return model.pose(animation, None, frame=float(frame))
-    return model.pose(animation, float(time or 0.0))
+        return pose_model(model, animation, None, frame=float(frame))
+    return pose_model(model, animation, float(time or 0.0))
 
 
 def posed_bbox(model: Model, bone_matrices: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
