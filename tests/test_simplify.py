@@ -354,6 +354,7 @@ def test_cancel_set_before_start_raises():
         {"max_error": float("nan")},
         {"ratio": 0.5, "method": "nonsense"},
         {"ratio": 0.5, "no_such_option": 1},
+        {"ratio": 0.5, "strategy": "nonsense"},
     ],
 )
 def test_bad_arguments_raise_simplify_error(kwargs):

@@ -49,6 +49,16 @@ _cache_fallback()
 
 jit = functools.partial(numba.njit, cache=True, nogil=True)
 
+# The simplifier's three kinds of kernel. Divisions are guarded where it matters: no Python exception
+# checks in the kernels (error_model="numpy").
+kernel = jit(error_model="numpy")
+# the loops over candidates and collapses: without reference counting (they allocate nothing; their
+# callers pass scratch space), which had cost a fifth of their time in atomic increments and decrements
+loop_kernel = jit(error_model="numpy", _nrt=False)
+# numba passes every array argument of a call with its reference count taken and dropped: the
+# per-collapse helpers are inlined into their loops instead
+inline_kernel = jit(error_model="numpy", inline="always")
+
 
 class _CompileLog(event.Listener):
     """Logs the outermost compile of each of our kernels (a cache miss: loads from the cache send no

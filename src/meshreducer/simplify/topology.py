@@ -17,7 +17,7 @@ import numpy as np
 
 from .._jit import jit
 
-# Vertex kinds decide which collapses are allowed (see quadric.collapse_rule); one row each:
+# Vertex kinds decide which collapses are allowed (see collapse.collapse_rule); one row each:
 MANIFOLD = 0  # interior of a disc, one wedge: moves freely
 BORDER = 1  # on one open border (two border edges), one wedge: moves only along its border
 SEAM = 2  # interior, two wedges and two seam edges: moves only along its seam, wedges in pairs

@@ -9,11 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._jit import jit, prefetch
+from .._jit import kernel, prefetch
 from ..geometry import canonical_bits, column_bounds, weld_bits
 from ..model import Mesh
-
-kernel = jit(error_model="numpy")
 
 _AHEAD = 8  # rows or triangles whose reads start early: enough in flight to hide a memory round trip
 

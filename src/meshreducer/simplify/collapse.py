@@ -1,0 +1,626 @@
+"""One edge collapse: which collapses the vertex kinds allow, where the survivor goes, the guards, the deed.
+
+- Garland, Heckbert 1997 (see quadrics.py): the collapse of edge s-d moves s into d and places d where
+  Qs + Qd is least;
+- Tamal K. Dey, Herbert Edelsbrunner, Sumanta Guha, Dmitry V. Nekhayev. Topology preserving edge
+  contraction. 1999: the link condition, link(s) & link(d) = link(s-d), keeps the surface a manifold of
+  the same topology;
+- meshoptimizer's simplifier (Arseny Kapoulkine): the vertex kinds and the table of which kind may move
+  onto which, seams as wedge pairs that move together, the ~75 degree flip test.
+
+The kernels take their arrays in named groups (tuples, unpacked at the top of each kernel):
+  mesh       = (pos, tri_pos, tri_wedge, tri_alive, ref)  positions of the position vertices, each
+               corner's position vertex and wedge, which triangles live, each triangle's input normal
+  adjacency  = (vfirst, vcount, adj)  each position vertex's corners: adj[vfirst[v] : vfirst[v] + vcount[v]]
+  quadrics   = (q, aq, att, scale, use_attr, normalize)  see quadrics.py
+  vertices   = (kind, flags, stamp)  kind (topology.py), FLAGS below, and a stamp that rises with each
+               change of the vertex (-1: gone), by which stale candidates are recognised
+  links      = (link_ids, link_w)  each wedge's skin links (bone ids and weights)
+  scratch    = (acc, new_ids, new_w, around)  one thread's scratch space
+and `st`, the collapse state: an int64 array whose slots `State` names.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+
+import numpy as np
+
+from .._jit import inline_kernel, kernel, loop_kernel
+from .quadrics import QN, REGULARIZE, attribute_error, edge_cost, quadric_error, reduce_pair, solve
+from .topology import BORDER, COMPLEX, LOCKED, MANIFOLD, OPEN_BORDER, SEAM, fill_corner_lists
+from .weights import blend_links
+
+FLIP_COS = 0.25  # a triangle whose normal turns by more than ~75 degrees counts as flipped
+
+# Relaxation levels (st[State.RELAXED]), taken in turn while the target is out of reach:
+STRICT = 0  # seams and material borders hold (strict_rule)
+COMPLEX_FREE = 1  # seam ends and crossings (COMPLEX) move onto a neighbour whose wedges take theirs
+FREE = 2  # any vertex may leave its seam or cross uv islands
+FREE_MATERIALS = 3  # and cross material borders
+
+# Flags per position vertex (vertex_flags):
+ON_BORDER = 1  # an end of an open border edge
+MATERIAL_BORDER = 2  # triangles of two materials meet here
+
+
+@enum.unique
+class State(enum.IntEnum):
+    """The slots of `st`, the collapse loop's int64 state (each thread of a two-thread pass has a copy)."""
+
+    CANDIDATES = 0  # candidates ranked (the passes) or in the heap
+    POOL = 1  # candidate entries in use (the heap's pool; popped ones stay until it is re-ranked)
+    LIVE = 2  # live triangles
+    DONE = 3  # collapses done
+    REJ_FLIP = 4  # candidates refused because a triangle would flip,
+    REJ_LINK = 5  # ... because of the link condition,
+    REJ_ERROR = 6  # ... because their error is above max_error,
+    REJ_RULE = 7  # ... because the vertex kinds or wedges forbid them
+    SINCE = 8  # collapses since the last full ranking (heap)
+    TAG = 9  # the last tag written into `mark`
+    OVERFLOW = 10  # the candidate arrays were full: re-rank every edge
+    PASS_REMOVED = 11  # triangles removed by the current pass
+    RELAXED = 12  # the relaxation level (STRICT ...)
+    ADJ_END = 13  # where the corner lists end in adj: a merged list is written there
+    ADJ_LIMIT = 14  # how far this thread's lists may grow
+    SPAN_LO = 15  # this thread's span of vertices: collapses only inside it
+    SPAN_HI = 16
+    DEFERRED = 17  # collapses left for a later pass (the span's list space used up, or out of the span)
+
+
+assert list(State) == list(range(len(State)))  # slots 0..n-1: st = np.zeros(len(State))
+
+
+# ---------------------------------------------------------------- the rules
+
+
+@kernel
+def collapse_rule(ks, kd, nt, seam_edge, relaxed, fs):
+    """May a vertex of kind ks (flags fs) move onto one of kind kd across an edge with nt triangles?"""
+    if strict_rule(ks, kd, nt, seam_edge, relaxed):
+        return True
+    if relaxed < FREE or ks == LOCKED:
+        return False
+    if fs & ON_BORDER:  # off its border it would pinch the border: only along it
+        return nt == 1
+    # off its seam or across islands; material borders move only at the last level
+    return nt == 2 and (relaxed >= FREE_MATERIALS or not fs & MATERIAL_BORDER)
+
+
+@kernel
+def strict_rule(ks, kd, nt, seam_edge, relaxed):
+    """The rule while seams hold: which kinds may move where, their wedges mapping in pairs."""
+    fixed = kd in (LOCKED, COMPLEX)
+    if ks == MANIFOLD:  # anywhere, across an interior edge
+        return nt == 2 and not seam_edge
+    if ks == BORDER:  # only along its border
+        return nt == 1 and (kd == BORDER or fixed)
+    if ks == SEAM:  # only along its seam, the wedge pair together
+        return nt == 2 and seam_edge and (kd == SEAM or fixed)
+    if ks == COMPLEX:  # once seams are relaxed, onto a neighbour whose wedges take all of its own
+        return relaxed >= COMPLEX_FREE
+    return False  # LOCKED never moves
+
+
+@kernel
+def _vertex_flags_kernel(tri_pos, open_edge, materials, n):
+    flags = np.zeros(n, dtype=np.int8)
+    first = np.full(n, -1, dtype=np.int64)
+    for c in range(tri_pos.shape[0]):
+        v = tri_pos[c]
+        if open_edge[c] == OPEN_BORDER:
+            flags[v] |= ON_BORDER
+            flags[tri_pos[3 * (c // 3) + (c % 3 + 1) % 3]] |= ON_BORDER
+        m = materials[c // 3]
+        if first[v] < 0:
+            first[v] = m
+        elif first[v] != m:
+            flags[v] |= MATERIAL_BORDER
+    return flags
+
+
+def vertex_flags(tri_pos: np.ndarray, open_edge: np.ndarray, materials: np.ndarray, n: int) -> np.ndarray:
+    """Per position vertex: ON_BORDER (an end of an open border edge), MATERIAL_BORDER (two materials meet)."""
+    return _vertex_flags_kernel(tri_pos, open_edge, np.ascontiguousarray(materials, dtype=np.int64), n)
+
+
+@kernel
+def count_parts(tri_pos, tri_alive, n):
+    """How many connected pieces the live triangles form (union-find over their position vertices)."""
+    parent = np.arange(n)
+    for t in range(tri_alive.shape[0]):
+        if not tri_alive[t]:
+            continue
+        for k in range(1, 3):
+            a = tri_pos[3 * t]
+            b = tri_pos[3 * t + k]
+            while parent[a] != a:
+                parent[a] = parent[parent[a]]
+                a = parent[a]
+            while parent[b] != b:
+                parent[b] = parent[parent[b]]
+                b = parent[b]
+            if a != b:
+                parent[max(a, b)] = min(a, b)
+    roots = np.zeros(n, dtype=np.bool_)
+    for t in range(tri_alive.shape[0]):
+        if tri_alive[t]:
+            a = tri_pos[3 * t]
+            while parent[a] != a:
+                a = parent[a]
+            roots[a] = True
+    return int(roots.sum())
+
+
+def why_stuck(st: np.ndarray, error_limited: bool, parts: int) -> str:
+    """The reason no collapse is possible, from the guards' counters of the last round (st) and the
+    number of separate parts left."""
+    if error_limited and st[State.REJ_ERROR] > 0:
+        return "max error reached"
+    if parts > 1 and st[State.LIVE] <= 4 * parts:
+        return (
+            f"no collapse possible: the model is {parts} separate parts and each keeps the few triangles"
+            " that its shape needs (a closed part at least 4)"
+        )
+    blocked = {
+        "it would flip a triangle": st[State.REJ_FLIP],
+        "the link condition forbids it (the mesh would pinch or close up)": st[State.REJ_LINK],
+        "the edges left join vertices that may not move (uv seam or material ends and crossings, border"
+        " corners, non-manifold spots)": st[State.REJ_RULE],
+    }
+    worst = max(blocked, key=lambda k: blocked[k])
+    if blocked[worst] == 0:
+        return "no collapse possible: no edges left"
+    return f"no collapse possible: every remaining edge is blocked, mostly because {worst}"
+
+
+# ---------------------------------------------------------------- the corner lists
+
+
+@kernel
+def _corner_of(tri_pos, t, v):
+    if tri_pos[3 * t] == v:
+        return 3 * t
+    if tri_pos[3 * t + 1] == v:
+        return 3 * t + 1
+    return 3 * t + 2
+
+
+@kernel
+def edge_triangles(a, b, adjacency, tri_pos, tri_alive):
+    """How many live triangles have edge a-b, and the first two of them."""
+    vfirst, vcount, adj = adjacency
+    nt = 0
+    t0 = -1
+    t1 = -1
+    for i in range(vfirst[a], vfirst[a] + vcount[a]):
+        t = adj[i] // 3
+        if tri_alive[t] and (tri_pos[3 * t] == b or tri_pos[3 * t + 1] == b or tri_pos[3 * t + 2] == b):
+            if nt == 0:
+                t0 = t
+            else:
+                t1 = t
+            nt += 1
+    return nt, t0, t1
+
+
+@inline_kernel
+def prune(v, adjacency, tri_alive):
+    """Drop the dead corners from v's list, in place: the apexes of collapsed edges collect them."""
+    vfirst, vcount, adj = adjacency
+    head = vfirst[v]
+    n = 0
+    for i in range(head, head + vcount[v]):
+        c = adj[i]
+        if tri_alive[c // 3]:
+            adj[head + n] = c
+            n += 1
+    vcount[v] = n
+
+
+@inline_kernel
+def _gather(v, adjacency, tri_alive):
+    """The live corners of v: its list, pruned, as a view."""
+    vfirst, vcount, adj = adjacency
+    prune(v, adjacency, tri_alive)
+    return adj[vfirst[v] : vfirst[v] + vcount[v]]
+
+
+@loop_kernel
+def rebuild_adjacency(tri_pos, tri_alive, adjacency, st):
+    """Refill the corner lists from the start of adj, dropping the space of old lists and dead corners."""
+    vfirst, vcount, adj = adjacency
+    st[State.ADJ_END] = fill_corner_lists(tri_pos, tri_alive, vfirst, vcount, adj)
+
+
+# ---------------------------------------------------------------- evaluating a collapse
+
+
+# inlined into its callers: a call passing seventeen arrays cost more than the evaluation itself
+@inline_kernel
+def evaluate_edge(a, b, mesh, adjacency, quadrics, vertices, acc, full, relaxed, known):
+    """The best allowed collapse of edge a-b; `full` also finds the edge's triangles and wedges.
+
+    `known`: (nt, t0, t1) when the caller has found the edge's triangles already, else (-1, -1, -1).
+    Returns (ok, cost, error, src, dst, x, y, z, u, nt, t0, t1, ws0, wd0, ws1, wd1): src moves into dst,
+    both end at (x, y, z); attributes become lerp(src, dst, u); t0, t1 are the nt triangles on the edge;
+    (ws0, wd0) and (ws1, wd1) the wedges of src and dst on t0 and t1.
+    """
+    pos, tri_pos, tri_wedge, tri_alive, _ = mesh
+    vcount = adjacency[1]
+    q, aq, att, scale, use_attr, normalize = quadrics
+    kind, flags, _ = vertices
+    bad = (False, 0.0, 0.0, a, b, 0.0, 0.0, 0.0, 0.0, 0, -1, -1, -1, -1, -1, -1)
+    ka = kind[a]
+    kb = kind[b]
+    nt = 0
+    t0 = -1
+    t1 = -1
+    wa0 = wb0 = wa1 = wb1 = -1
+    if not full and not use_attr and (ka == MANIFOLD or kb == MANIFOLD):
+        nt = 2  # a manifold vertex's edges are interior and no seam: ranking needs no more
+    else:
+        if known[0] >= 0:  # the caller has walked the corners already
+            nt, t0, t1 = known
+        else:
+            nt, t0, t1 = edge_triangles(a, b, adjacency, tri_pos, tri_alive)
+        if nt == 0 or nt > 2:
+            return bad
+        # Indices read from the int32 arrays are widened to int64 here and below, so that the helpers
+        # taking them compile once, not once per integer type: 1.8 s of a first reduce's compiling
+        # (numba's compile events, on the goblin, 2 cores).
+        wa0 = np.int64(tri_wedge[_corner_of(tri_pos, t0, a)])
+        wb0 = np.int64(tri_wedge[_corner_of(tri_pos, t0, b)])
+        wa1 = wa0
+        wb1 = wb0
+        if nt == 2:
+            wa1 = np.int64(tri_wedge[_corner_of(tri_pos, t1, a)])
+            wb1 = np.int64(tri_wedge[_corner_of(tri_pos, t1, b)])
+    split_a = wa0 != wa1
+    split_b = wb0 != wb1
+    if split_a != split_b and relaxed < FREE:
+        return bad  # a seam that ends on this edge: moving either end would tear or close it
+    seam_edge = split_a or split_b
+    ab = collapse_rule(ka, kb, nt, seam_edge, relaxed, flags[a])
+    ba = collapse_rule(kb, ka, nt, seam_edge, relaxed, flags[b])
+    if not ab and not ba:
+        return bad
+    # the result may go where the quadric says
+    optimal = (
+        ka == kb
+        and ka != COMPLEX
+        and strict_rule(ka, kb, nt, seam_edge, relaxed)
+        and strict_rule(kb, ka, nt, seam_edge, relaxed)
+    )
+    flip = ba  # relabel the shorter corner list when either way is allowed
+    if optimal:
+        # (ranking reads no list length: another thread may be pruning that list)
+        flip = (vcount[b] < vcount[a] or (vcount[b] == vcount[a] and b < a)) if full else b < a
+    elif ab and ba:  # either end may stay: keep the one whose position costs less
+        bx, by, bz = pos[b, 0], pos[b, 1], pos[b, 2]
+        ax, ay, az = pos[a, 0], pos[a, 1], pos[a, 2]
+        at_b = quadric_error(q, a, bx, by, bz) + quadric_error(q, b, bx, by, bz)
+        at_a = quadric_error(q, a, ax, ay, az) + quadric_error(q, b, ax, ay, az)
+        flip = at_a < at_b
+    if flip:
+        s, d = b, a
+        ws0, wd0, ws1, wd1 = wb0, wa0, wb1, wa1
+    else:
+        s, d = a, b
+        ws0, wd0, ws1, wd1 = wa0, wb0, wa1, wb1
+    npairs = 2 if split_a and split_b else 1
+    pairs = (ws0, wd0, ws1, wd1, npairs)
+    sx, sy, sz = pos[s, 0], pos[s, 1], pos[s, 2]
+    dx, dy, dz = pos[d, 0], pos[d, 1], pos[d, 2]
+    ex, ey, ez = dx - sx, dy - sy, dz - sz
+    len2 = ex * ex + ey * ey + ez * ez
+    x, y, z, u = dx, dy, dz, 1.0
+    solved = False
+    if optimal and ka != MANIFOLD:  # border and seam vertices slide along their line only
+        e0 = edge_cost(quadrics, s, d, pairs, 0.0, sx, sy, sz)
+        e1 = edge_cost(quadrics, s, d, pairs, 1.0, dx, dy, dz)
+        mx, my, mz = 0.5 * (sx + dx), 0.5 * (sy + dy), 0.5 * (sz + dz)
+        em = edge_cost(quadrics, s, d, pairs, 0.5, mx, my, mz)
+        alpha = 2.0 * (e0 + e1) - 4.0 * em  # E(u) = alpha u^2 + beta u + e0 along the edge
+        beta = 4.0 * em - 3.0 * e0 - e1
+        u = 0.0 if e0 < e1 else 1.0
+        if alpha > 0.0:
+            inner = min(max(-beta / (2.0 * alpha), 0.0), 1.0)
+            e_inner = alpha * inner * inner + beta * inner + e0
+            # keep the end (a corner, an exact seam) unless clearly worse
+            if e_inner * 1.05 + 1e-18 < min(e0, e1):
+                u = inner
+        x, y, z = sx + u * ex, sy + u * ey, sz + u * ez
+    elif optimal:
+        for i in range(9):
+            acc[i] = q[s, i] + q[d, i]
+        if use_attr:
+            m = att.shape[1]
+            reduce_pair(aq, scale, ws0, wd0, m, acc)
+            if npairs == 2:
+                reduce_pair(aq, scale, ws1, wd1, m, acc)
+        mx, my, mz = 0.5 * (sx + dx), 0.5 * (sy + dy), 0.5 * (sz + dz)
+        found, px, py, pz = solve(acc, 0.0, mx, my, mz)
+        if not found:  # some directions are free (flat or cylindrical): take the point nearest the middle
+            found, px, py, pz = solve(acc, REGULARIZE * (q[s, 10] + q[d, 10]), mx, my, mz)
+        if found:
+            ox, oy, oz = px - mx, py - my, pz - mz
+            if ox * ox + oy * oy + oz * oz <= len2:  # stays in the edge's neighbourhood
+                x, y, z = px, py, pz
+                u = ((px - sx) * ex + (py - sy) * ey + (pz - sz) * ez) / len2 if len2 > 0.0 else 0.5
+                u = min(max(u, 0.0), 1.0)
+                solved = True
+        if not solved:  # the better of the endpoints and the midpoint
+            best = edge_cost(quadrics, s, d, pairs, 1.0, dx, dy, dz)
+            e_s = edge_cost(quadrics, s, d, pairs, 0.0, sx, sy, sz)
+            if e_s < best:
+                best = e_s
+                x, y, z, u = sx, sy, sz, 0.0
+            e_m = edge_cost(quadrics, s, d, pairs, 0.5, mx, my, mz)
+            if e_m < best:
+                x, y, z, u = mx, my, mz, 0.5
+    area = q[s, 10] + q[d, 10]
+    geometric = quadric_error(q, s, x, y, z) + quadric_error(q, d, x, y, z)
+    cost = geometric
+    if use_attr:
+        cost += attribute_error(aq, att, scale, ws0, wd0, u, x, y, z)
+        if npairs == 2:
+            cost += attribute_error(aq, att, scale, ws1, wd1, u, x, y, z)
+    error = math.sqrt(max(geometric, 0.0) / area) if area > 0.0 else 0.0
+    if normalize and area > 0.0:
+        cost /= area
+    cost = max(cost, 0.0)
+    return (True, cost, error, s, d, x, y, z, u, nt, t0, t1, ws0, wd0, ws1, wd1)
+
+
+# ---------------------------------------------------------------- the guards
+
+
+@inline_kernel
+def _has_triangle_in(buf, c1, c2, tri_pos):
+    for i in range(buf.shape[0]):
+        t = buf[i] // 3
+        i0, i1, i2 = tri_pos[3 * t], tri_pos[3 * t + 1], tri_pos[3 * t + 2]
+        if (i0 == c1 or i1 == c1 or i2 == c1) and (i0 == c2 or i1 == c2 or i2 == c2):
+            return True
+    return False
+
+
+@inline_kernel
+def link_condition(s, d, nt, t0, t1, bs, bd, tri_pos, around):
+    """Link(s) and link(d) meet exactly in link(s-d): the nt apexes of the edge's triangles, no edge.
+
+    bs, bd: the live corners of s and d. By direct comparison: the neighbours of s (outside the edge's
+    triangles) go into the small `around`, and no vertex of d's other triangles may be one of them.
+    Marking them in vertex-sized arrays instead had cost two cache misses per neighbour."""
+    c1 = tri_pos[3 * t0] + tri_pos[3 * t0 + 1] + tri_pos[3 * t0 + 2] - s - d
+    c2 = c1
+    if nt == 2:
+        c2 = tri_pos[3 * t1] + tri_pos[3 * t1 + 1] + tri_pos[3 * t1 + 2] - s - d
+        if c1 == c2:
+            return False
+    m = 0
+    for i in range(bs.shape[0]):
+        t = bs[i] // 3
+        if t in (t0, t1):
+            continue  # the edge's own triangles: s, d and an apex
+        for k in range(3):
+            v = tri_pos[3 * t + k]
+            if v != s and v != c1 and v != c2:
+                if m == around.shape[0]:
+                    return False  # a vertex of extreme valence: leave it be
+                around[m] = v
+                m += 1
+    for i in range(bd.shape[0]):
+        t = bd[i] // 3
+        if t in (t0, t1):
+            continue
+        for k in range(3):
+            v = tri_pos[3 * t + k]
+            if v != d:
+                for j in range(m):
+                    if around[j] == v:
+                        return False  # a third common neighbour: the collapse would pinch the surface
+    # nor in the edge between the apexes: triangles (s, c1, c2) and (d, c1, c2) would fold together
+    return not (nt == 2 and _has_triangle_in(bs, c1, c2, tri_pos) and _has_triangle_in(bd, c1, c2, tri_pos))
+
+
+@inline_kernel
+def flips(v, other, x, y, z, buf, pos, tri_pos, ref):
+    """Would moving v to (x, y, z) turn a triangle of v (one without `other`; buf: v's live corners) by
+    more than ~75 degrees, or against its input orientation `ref`?"""
+    vx, vy, vz = pos[v, 0], pos[v, 1], pos[v, 2]
+    for i in range(buf.shape[0]):
+        c = buf[i]
+        t = c // 3
+        k = c - 3 * t
+        i1 = tri_pos[3 * t + (k + 1) % 3]
+        i2 = tri_pos[3 * t + (k + 2) % 3]
+        if i1 == other or i2 == other:
+            continue
+        p1x, p1y, p1z = pos[i1, 0], pos[i1, 1], pos[i1, 2]
+        p2x, p2y, p2z = pos[i2, 0], pos[i2, 1], pos[i2, 2]
+        e1x, e1y, e1z = p1x - vx, p1y - vy, p1z - vz
+        e2x, e2y, e2z = p2x - vx, p2y - vy, p2z - vz
+        n0x, n0y, n0z = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
+        e1x, e1y, e1z = p1x - x, p1y - y, p1z - z
+        e2x, e2y, e2z = p2x - x, p2y - y, p2z - z
+        n1x, n1y, n1z = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
+        l0 = n0x * n0x + n0y * n0y + n0z * n0z
+        if l0 > 0.0:
+            l1 = n1x * n1x + n1y * n1y + n1z * n1z
+            dot = n0x * n1x + n0y * n1y + n0z * n1z
+            if dot <= FLIP_COS * math.sqrt(l0 * l1):
+                return True
+            # many small turns add up: never face away from the triangle's input orientation
+            if n1x * ref[t, 0] + n1y * ref[t, 1] + n1z * ref[t, 2] <= 0.0:
+                return True
+    return False
+
+
+@inline_kernel
+def _leaves_span(bufa, bufb, tri_pos, lo, hi):
+    """Does a triangle of either corner list have a vertex outside lo..hi-1?"""
+    for side in range(2):
+        buf = bufa if side == 0 else bufb
+        for i in range(buf.shape[0]):
+            t = buf[i] // 3
+            for k in range(3):
+                v = tri_pos[3 * t + k]
+                if v < lo or v >= hi:
+                    return True
+    return False
+
+
+# ---------------------------------------------------------------- one collapse
+
+
+@inline_kernel
+def try_collapse(a, b, mesh, adjacency, quadrics, vertices, links, st, sf, max_error, scratch):
+    """Collapse edge a-b if every guard allows it; returns the surviving vertex, or -1.
+
+    The guards in turn: room for the merged corner list, this thread's span, the vertex kinds (in
+    evaluate_edge), max_error, wedge partners, the link condition, flips. The two corner lists are pruned
+    once each; every guard reads those. sf[0]: the largest error of a collapse done."""
+    pos, tri_pos, tri_wedge, tri_alive, ref = mesh
+    vfirst, vcount, _ = adjacency
+    kind = vertices[0]
+    acc = scratch[0]
+    lo = st[State.SPAN_LO]
+    hi = st[State.SPAN_HI]
+    beside = lo > 0 or hi < vfirst.shape[0]  # another thread works beside this one, in another span
+    if st[State.ADJ_END] + vcount[a] + vcount[b] > st[State.ADJ_LIMIT]:
+        if beside:
+            st[State.DEFERRED] += (
+                1  # the span's share of the free list space is used up: a later pass does it
+            )
+            return -1
+        rebuild_adjacency(tri_pos, tri_alive, adjacency, st)  # room for the merged list
+    bufa = _gather(a, adjacency, tri_alive)
+    bufb = _gather(b, adjacency, tri_alive)
+    if beside and _leaves_span(bufa, bufb, tri_pos, lo, hi):
+        st[State.DEFERRED] += 1  # the neighbourhood reaches the other span: a later pass does it
+        return -1
+    nt = 0
+    t0 = -1
+    t1 = -1
+    for i in range(bufa.shape[0]):
+        t = bufa[i] // 3
+        if tri_pos[3 * t] == b or tri_pos[3 * t + 1] == b or tri_pos[3 * t + 2] == b:
+            if nt == 0:
+                t0 = t
+            else:
+                t1 = t
+            nt += 1
+    r = evaluate_edge(a, b, mesh, adjacency, quadrics, vertices, acc, True, st[State.RELAXED], (nt, t0, t1))
+    ok, _, error, s, d, x, y, z, _, nt, t0, t1, ws0, _, ws1, _ = r
+    if not ok:
+        st[State.REJ_RULE] += 1
+        return -1
+    if error > max_error:
+        st[State.REJ_ERROR] += 1
+        return -1
+    bs, bd = (bufa, bufb) if s == a else (bufb, bufa)
+    free = st[State.RELAXED] >= FREE
+    single = kind[s] == MANIFOLD or kind[s] == BORDER  # one wedge: it maps whole
+    if not free and not single:
+        for i in range(bs.shape[0]):
+            w = tri_wedge[bs[i]]
+            if w != ws0 and w != ws1:
+                st[State.REJ_RULE] += 1  # a wedge of s has no partner across the edge
+                return -1
+    if not link_condition(s, d, nt, t0, t1, bs, bd, tri_pos, scratch[3]):
+        st[State.REJ_LINK] += 1
+        return -1
+    moves_d = x != pos[d, 0] or y != pos[d, 1] or z != pos[d, 2]
+    if flips(s, d, x, y, z, bs, pos, tri_pos, ref) or (
+        moves_d and flips(d, s, x, y, z, bd, pos, tri_pos, ref)
+    ):
+        st[State.REJ_FLIP] += 1
+        return -1
+    _collapse(r, bs, bd, mesh, adjacency, quadrics, vertices, links, st, scratch)
+    sf[0] = max(sf[0], error)
+    return d
+
+
+@inline_kernel
+def _collapse(r, bs, bd, mesh, adjacency, quadrics, vertices, links, st, scratch):
+    """Perform the collapse r (evaluate_edge's answer) that the guards allowed; bs, bd: the live corners
+    of its source and its survivor. Wedges of s merge into their partners at d, the edge's triangles die,
+    s's corners go to d, d moves and takes s's quadric."""
+    pos, tri_pos, tri_wedge, tri_alive, _ = mesh
+    vfirst, vcount, adj = adjacency
+    q, aq, att, _, use_attr, _ = quadrics
+    kind, flags, stamp = vertices
+    link_ids, link_w = links
+    _, new_ids, new_w, _ = scratch
+    _, _, _, s, d, x, y, z, u, nt, t0, t1, ws0, wd0, ws1, wd1 = r
+    free = st[State.RELAXED] >= FREE
+    m = att.shape[1]
+    k_links = link_ids.shape[1]
+    npairs = 2 if ws0 != ws1 else 1
+    if ws0 == ws1 and wd0 != wd1:
+        # s is one wedge where d has two (a seam ends at s): s's corners keep their own uv at d
+        npairs = 0
+        ws0 = ws1 = -1
+    for p in range(npairs):
+        ws = ws0 if p == 0 else ws1
+        wd = wd0 if p == 0 else wd1
+        for j in range(m):
+            att[wd, j] = (1.0 - u) * att[ws, j] + u * att[wd, j]
+        if use_attr:
+            for j in range(aq.shape[1]):
+                aq[wd, j] += aq[ws, j]
+        if k_links > 0:
+            blend_links(link_ids[ws], link_w[ws], link_ids[wd], link_w[wd], u, new_ids, new_w)
+            for j in range(k_links):
+                link_ids[wd, j] = new_ids[j]
+                link_w[wd, j] = new_w[j]
+    tri_alive[t0] = False
+    if nt == 2:
+        tri_alive[t1] = False
+    st[State.LIVE] -= nt
+    kept_wedges = False
+    for i in range(bs.shape[0]):
+        c = bs[i]
+        if tri_alive[c // 3]:
+            tri_pos[c] = d
+            w = tri_wedge[c]
+            if w == ws0:
+                tri_wedge[c] = wd0
+            elif w == ws1 or not free:
+                tri_wedge[c] = wd1
+            else:  # a corner of another island keeps its uv: the partner of its own island is not at d
+                kept_wedges = True
+    if free:
+        flags[d] |= flags[s]
+        if kept_wedges:
+            kind[d] = COMPLEX  # its wedges are no plain seam any more
+    # d's list anew, in the free space after every list: its live corners, then those s brought (the
+    # dead corners of the edge left out); the old places of both are garbage until the next rebuild
+    first = st[State.ADJ_END]
+    count = 0
+    for i in range(bd.shape[0]):
+        c = bd[i]
+        if tri_alive[c // 3]:
+            adj[first + count] = c
+            count += 1
+    for i in range(bs.shape[0]):
+        c = bs[i]
+        if tri_alive[c // 3]:
+            adj[first + count] = c
+            count += 1
+    st[State.ADJ_END] = first + count
+    vfirst[d] = first
+    vcount[d] = count
+    vcount[s] = 0
+    pos[d, 0] = x
+    pos[d, 1] = y
+    pos[d, 2] = z
+    for j in range(QN):
+        q[d, j] += q[s, j]
+    stamp[s] = -1
+    stamp[d] += 1
+    st[State.DONE] += 1
+    st[State.SINCE] += 1
