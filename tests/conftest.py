@@ -34,3 +34,11 @@ def gl_context():
         pytest.skip(str(e))
     yield ctx
     release_offscreen_context(ctx)
+
+
+def stderr_lines(text: str) -> list[str]:
+    """The lines a command wrote on stderr, less the first-run kernel notice (which depends on what
+    earlier tests left in the kernel cache, not on the command)."""
+    from meshreducer.cli import NOTICE
+
+    return [line for line in text.strip().splitlines() if not line.startswith(NOTICE)]

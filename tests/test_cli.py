@@ -14,6 +14,7 @@ import pytest
 from click.testing import CliRunner
 
 import meshreducer
+from conftest import stderr_lines
 from meshreducer.cli import main
 
 
@@ -129,7 +130,7 @@ def test_bad_file_is_one_line_and_status_2(tmp_path, name, content):
     code, out, err = run("info", path)
     assert code == 2
     assert out == ""
-    lines = err.strip().splitlines()
+    lines = stderr_lines(err)
     assert len(lines) == 1, err
     assert name in lines[0]
     assert "Traceback" not in err
@@ -255,7 +256,7 @@ def test_the_input_is_not_written_over_without_force(tmp_path, command):
     args = [command, src, "-o", src, "--ratio", "0.5"] if command == "reduce" else [command, src, src]
     code, _, err = run(*args)
     assert code == 2 and "is an input of this command" in err and "--force" in err
-    assert len(err.strip().splitlines()) == 1
+    assert len(stderr_lines(err)) == 1
     assert src.read_bytes() == before
     code, _, err = run(*args, "--force")
     assert code == 0, err
@@ -297,7 +298,7 @@ def test_render_writes_what_the_extension_says(tmp_path, gl_context, suffix, mag
 
 def test_render_refuses_an_image_type_it_does_not_write(tmp_path):
     code, _, err = run("render", _tiny_obj(tmp_path), "-o", tmp_path / "quad.gif")
-    assert code == 2 and ".png" in err and len(err.strip().splitlines()) == 1
+    assert code == 2 and ".png" in err and len(stderr_lines(err)) == 1
     assert not (tmp_path / "quad.gif").exists()
 
 
@@ -305,7 +306,7 @@ def test_view_without_a_display_says_so_in_one_line(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "QT_QPA_PLATFORM")}
     proc = _console("view", _tiny_obj(tmp_path), env=env)
     assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines() == [
+    assert stderr_lines(proc.stderr) == [
         "meshreducer: error: no display found (neither DISPLAY nor WAYLAND_DISPLAY is set): the viewer "
         "needs a desktop session; `meshreducer render` draws images without one"
     ]
@@ -318,5 +319,5 @@ def test_view_without_a_display_says_so_in_one_line(tmp_path):
 def test_wrong_usage_is_one_line_and_status_2(args):
     proc = _console(*args)
     assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
+    lines = stderr_lines(proc.stderr)
     assert len(lines) == 1 and lines[0].startswith("meshreducer: error: ") and " -h'" in lines[0], lines

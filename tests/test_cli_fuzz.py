@@ -20,6 +20,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import meshreducer
+from conftest import stderr_lines
 
 EXAMPLES = int(os.environ.get("MESHREDUCER_FUZZ_EXAMPLES", "20"))
 
@@ -115,7 +116,7 @@ def test_every_command_succeeds_or_fails_in_one_line(file, command):
         assert "Traceback" not in proc.stderr, proc.stderr
         assert proc.returncode in (0, 2), (args, proc.returncode, proc.stderr)
         problems = [
-            line for line in proc.stderr.splitlines() if not line.startswith("meshreducer: WARNING: ")
+            line for line in stderr_lines(proc.stderr) if not line.startswith("meshreducer: WARNING: ")
         ]
         if proc.returncode == 2:
             assert len(problems) == 1 and problems[0].startswith("meshreducer: error: "), proc.stderr

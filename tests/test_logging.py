@@ -9,6 +9,7 @@ import sys
 import threading
 
 import meshreducer
+from conftest import stderr_lines
 from meshreducer._logging import summarised
 from meshreducer.model import Material, Mesh, Model
 
@@ -40,7 +41,7 @@ def warnings(records) -> list[str]:
 
 def test_missing_textures_are_one_warning_and_listed_with_verbose(tmp_path):
     path = many_materials(tmp_path)
-    lines = cli("info", path).stderr.splitlines()
+    lines = stderr_lines(cli("info", path).stderr)
     assert lines == [
         f"meshreducer: WARNING: {path}: 49 of 50 textures not found (first: tex_0.bmp); -v lists them"
     ]
@@ -88,8 +89,8 @@ def test_repeated_warnings_collapse_into_the_first_and_a_count(tmp_path, caplog)
 def test_cli_collapses_repeats(tmp_path):
     path = tmp_path / "u.obj"
     path.write_text(SQUARE + "f 1 2 3\n" + "".join(f"odd{i} 1\n" for i in range(100)))
-    assert len(cli("info", path).stderr.splitlines()) == 2
-    assert len(cli("-v", "info", path).stderr.splitlines()) == 101
+    assert len(stderr_lines(cli("info", path).stderr)) == 2
+    assert len(stderr_lines(cli("-v", "info", path).stderr)) == 101
 
 
 def test_each_template_is_counted_apart_and_a_lone_warning_gets_no_summary(tmp_path, caplog):

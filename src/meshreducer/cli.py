@@ -65,6 +65,9 @@ class Progress:
             self._bar = None
 
 
+NOTICE = "meshreducer: first run: "  # every line of the kernel notice starts so (scripts can filter it)
+
+
 class KernelNotice(logging.Handler):
     """Says once on stderr that a first run is compiling kernels, and how far it has got.
 
@@ -85,7 +88,7 @@ class KernelNotice(logging.Handler):
         if self.started is None:
             self.started = time.perf_counter()
             self._say(
-                "meshreducer: first run: compiling the kernels this command needs "
+                f"{NOTICE}compiling the kernels this command needs "
                 "(once; later runs load them from the cache)"
             )
             if self.stream.isatty():
@@ -127,9 +130,7 @@ class KernelNotice(logging.Handler):
             self._ticker.cancel()
         if bar is not None:
             bar.close()
-        self._say(
-            f"meshreducer: compiled {self.compiled} kernels in {time.perf_counter() - self.started:.0f} s"
-        )
+        self._say(f"{NOTICE}compiled {self.compiled} kernels in {time.perf_counter() - self.started:.0f} s")
         self.started = None
         self.compiled = 0
 
