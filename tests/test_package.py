@@ -41,3 +41,24 @@ def test_public_names_exist():
     for name in mr.__all__:
         assert hasattr(mr, name), name
     assert issubclass(mr.MeshFormatError, ValueError)
+
+
+def test_importing_the_package_and_starting_the_cli_load_no_kernels():
+    # numba and the kernel modules cost most of a start; a command imports them when it needs them
+    code = (
+        "import sys, meshreducer, meshreducer.cli\n"
+        "assert 'numba' not in sys.modules, 'numba'\n"
+        "assert meshreducer.Model.__name__ == 'Model' and 'numba' not in sys.modules\n"
+        "assert callable(meshreducer.simplify) and callable(meshreducer.load)\n"
+        "assert 'numba' in sys.modules\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_every_exported_name_resolves():
+    import meshreducer
+
+    for name in meshreducer.__all__:
+        assert getattr(meshreducer, name) is not None, name
+    assert set(meshreducer.__all__) <= set(dir(meshreducer))
+    assert set(meshreducer.__all__) == {*meshreducer._EXPORTS, "__version__", "simplify"}

@@ -4,19 +4,38 @@
 >>> model = meshreducer.load("Goblin_Reference.smd", animations=["Goblin_Anim.smd"])
 >>> lod = meshreducer.simplify(model, ratio=0.5)
 >>> meshreducer.save(lod, "goblin_lod1.smd", flavor="source")
+
+The names below are imported on first use (PEP 562), so that ``import meshreducer`` and the command
+line's start (``meshreducer --help``) do not pay for numba and the kernel modules until a command
+needs them.
 """
 
 from __future__ import annotations
 
-from . import simplify  # callable: meshreducer.simplify(model, ratio=...) runs simplify.api.simplify
-from .anim import bake_model, pose_model, skin_model
-from .errors import MeshFormatError, SimplifyError, SkeletonMismatchError
-from .io import load, load_animation, save
-from .model import Animation, Material, Mesh, Model, Skeleton
+import importlib
+from typing import TYPE_CHECKING
 
 __version__ = "0.1.0"
 
-__all__ = [
+# name -> the module that defines it
+_EXPORTS = {
+    "Animation": ".model",
+    "Material": ".model",
+    "Mesh": ".model",
+    "Model": ".model",
+    "Skeleton": ".model",
+    "MeshFormatError": ".errors",
+    "SimplifyError": ".errors",
+    "SkeletonMismatchError": ".errors",
+    "load": ".io",
+    "load_animation": ".io",
+    "save": ".io",
+    "bake_model": ".anim",
+    "pose_model": ".anim",
+    "skin_model": ".anim",
+}
+
+__all__ = [  # _EXPORTS, simplify and the version (test_package checks that the two agree)
     "Animation",
     "Material",
     "Mesh",
@@ -34,3 +53,25 @@ __all__ = [
     "simplify",
     "skin_model",
 ]
+
+
+def __getattr__(name: str):
+    if name == "simplify":  # the callable package: meshreducer.simplify(model, ratio=...)
+        return importlib.import_module(".simplify", __name__)
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_EXPORTS[name], __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})
+
+
+if TYPE_CHECKING:
+    from . import simplify
+    from .anim import bake_model, pose_model, skin_model
+    from .errors import MeshFormatError, SimplifyError, SkeletonMismatchError
+    from .io import load, load_animation, save
+    from .model import Animation, Material, Mesh, Model, Skeleton
