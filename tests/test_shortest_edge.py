@@ -8,6 +8,8 @@ import threading
 import numpy as np
 import pytest
 import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from meshreducer.errors import Cancelled, SimplifyError
 from meshreducer.model import Mesh
@@ -363,3 +365,125 @@ def test_each_rank_is_picked_as_often_as_by_the_original():
             observed[:10],
             expected[:10],
         )
+
+
+def thin_quad() -> Mesh:
+    """Two triangles on the diagonal A-C, which is the shortest edge of both (0.4; the sides about 1.02):
+
+            A
+          / | \\
+        B   |   D        T0 = ABC, T1 = ACD
+          \\ | /
+            C
+    """
+    pos = np.array([[0, 0.2, 0], [-1, 0, 0], [0, -0.2, 0], [1, 0, 0]], float)
+    return Mesh(pos, np.tile([0.0, 0.0, 1.0], (4, 1)), pos[:, :2], [[0, 1, 2], [0, 2, 3]], [0, 0])
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_thin_quad_at_ratio_half_keeps_one_triangle(seed):
+    """Issue 13, point 8: collapsing A-C removed both triangles, so ratio 0.5 (target 1) gave an empty
+    mesh. A collapse may not leave fewer than target - 2 triangles, nor none of a target >= 1: the
+    sampled triangle's next-shortest edge, a side, collapses instead."""
+    mesh = thin_quad()
+    out, info = simplify_mesh(mesh, 1, seed=seed)
+    assert info["reason"] == "target reached" and out.triangle_count == 1 and info["collapses"] == 1
+    assert info["error"] == pytest.approx(np.hypot(1, 0.2))  # a side, not the diagonal
+    assert_no_degenerate(out)
+
+
+def test_closed_tetrahedron_stops_above_a_target_of_one_with_the_reason():
+    """The first collapse leaves two triangles on the same three points (a closed "pillow"); every edge of
+    the pillow is on both, so each collapse would leave none: it stops at 2, above the target, saying why."""
+    pos = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    tris = [[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]]
+    mesh = Mesh(pos, np.tile([0.0, 0.0, 1.0], (4, 1)), pos[:, :2], tris, [0] * 4)
+    out, info = simplify_mesh(mesh, 1)
+    assert out.triangle_count == 2 and info["collapses"] == 1
+    assert info["reason"].startswith("no collapse possible: ")
+
+
+# ------------------------------------------------------------------------------------------------- fuzz
+def random_soup(rng: np.random.Generator) -> Mesh:
+    """A small triangle soup, often degenerate: corners repeated in a triangle, points on a coarse grid
+    (coincident, collinear and duplicate triangles), unwelded copies of a point with other uvs, flat or
+    collinear meshes, several materials, and skin links (K = 1..3) on some."""
+    n = int(rng.integers(3, 24))
+    m = int(rng.integers(1, 40))
+    shape = rng.choice(["grid", "float", "flat", "line", "tiny"])
+    if shape == "grid":
+        pos = rng.integers(0, 3, size=(n, 3)).astype(float)
+    elif shape == "float":
+        pos = rng.normal(size=(n, 3))
+    elif shape == "flat":
+        pos = np.c_[rng.normal(size=(n, 2)), np.zeros(n)]
+    elif shape == "line":
+        pos = np.outer(rng.normal(size=n), [1.0, 2.0, 3.0])
+    else:
+        pos = rng.normal(size=(n, 3)) * 1e-9 + 1e3
+    copies = rng.random(n) < 0.3  # a second vertex at some points, with its own uv
+    pos = np.r_[pos, pos[copies]]
+    n = len(pos)
+    tris = rng.integers(0, n, size=(m, 3))
+    if rng.random() < 0.5:  # mostly proper triangles, sharing edges
+        tris = np.array([rng.choice(n, size=3, replace=False) for _ in range(m)])
+    if rng.random() < 0.2:  # duplicate and flipped triangles
+        tris = np.r_[tris, tris[: m // 2, ::-1]]
+    normals = rng.normal(size=(n, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    uvs = rng.integers(0, 2, size=(n, 2)).astype(float)
+    mats = rng.integers(0, int(rng.integers(1, 4)), size=len(tris))
+    ids = weights = None
+    if rng.random() < 0.4:
+        k = int(rng.integers(1, 4))
+        ids = rng.integers(0, 5, size=(n, k))
+        weights = rng.random((n, k)) * (rng.random((n, k)) < 0.7)
+        weights[:, 0] += 1e-3
+        weights /= weights.sum(axis=1, keepdims=True)
+    return Mesh(pos, normals, uvs, tris, mats, ids, weights)
+
+
+def assert_simplified_validly(mesh: Mesh, target: int, out: Mesh, info: dict) -> None:
+    """What every run must give: valid indices over used vertices, finite attributes, unit normals, no
+    degenerate triangle, skin weights summing to 1, and the target met (at most 2 below it, never none of a target >= 1) or a
+    count above it with the reason."""
+    out.validate()
+    count = out.triangle_count
+    assert info["triangles"] == count
+    assert np.array_equal(np.unique(out.triangles), np.arange(out.vertex_count))
+    for name in ("positions", "normals", "uvs"):
+        assert np.isfinite(getattr(out, name)).all(), name
+    assert np.allclose(np.linalg.norm(out.normals, axis=1), 1.0)
+    # no degenerate triangle: three points, and an area the kernel's test keeps (with a margin for rounding)
+    p = out.positions[out.triangles]
+    assert not (p[:, 0] == p[:, 1]).all(axis=1).any() and not (p[:, 1] == p[:, 2]).all(axis=1).any()
+    assert not (p[:, 2] == p[:, 0]).all(axis=1).any()
+    a, b = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    cross = np.linalg.norm(np.cross(a, b), axis=1)
+    assert (cross > 0.5e-12 * np.maximum((a * a).sum(axis=1), (b * b).sum(axis=1))).all()
+    if mesh.bone_ids is not None:
+        assert out.bone_ids is not None and out.bone_ids.shape[1] == mesh.influences
+        assert np.allclose(out.bone_weights.sum(axis=1), 1.0) and (out.bone_weights >= 0).all()
+        assert set(np.unique(out.bone_ids)) <= set(np.unique(mesh.bone_ids)) | {0}
+    assert set(np.unique(out.material_ids)) <= set(np.unique(mesh.material_ids))
+    n_start = mesh.triangle_count - info["removed_degenerate_input"]
+    if info["reason"] == "target reached":
+        if n_start <= target:
+            assert count == n_start
+        else:
+            assert max(target - 2, min(target, 1)) <= count <= target, (count, target)
+    else:
+        assert info["reason"] == "max error reached" or info["reason"].startswith("no collapse possible")
+        assert target < count <= n_start, (count, target, info["reason"])
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_random_and_degenerate_soups_simplify_validly(seed):
+    rng = np.random.default_rng(seed)
+    mesh = random_soup(rng)
+    target = int(rng.integers(0, mesh.triangle_count + 1))
+    samples = int(rng.choice([1, 2, 1000]))
+    max_error_abs = float(rng.choice([0.5, 2.0])) if rng.random() < 0.2 else None
+    out, info = simplify_mesh(mesh, target, seed=seed, samples=samples, max_error_abs=max_error_abs)
+    assert_simplified_validly(mesh, target, out, info)
