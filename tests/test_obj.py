@@ -14,7 +14,8 @@ from hypothesis import strategies as st
 
 from meshreducer.errors import MeshFormatError
 from meshreducer.io import load, obj, save
-from meshreducer.io.mtl import find_file, read_mtl, split_texture_statement
+from meshreducer.io.mtl import read_mtl, split_texture_statement
+from meshreducer.io.textures import find_file
 from meshreducer.model import Mesh, Model
 
 SQUARE = """\
@@ -291,6 +292,18 @@ def test_find_file_needs_an_existing_file(tmp_path):
     assert find_file("sub", [tmp_path]) is None
     assert find_file("", [tmp_path]) is None
     assert find_file("missing.png", [tmp_path]) is None
+
+
+def test_find_file_tries_every_form_where_it_points_before_the_base_name(tmp_path):
+    # SMD material lines are looked up with studiomdl's image extensions; "sub/skin.tga" means the
+    # sub folder's skin.bmp before a skin.tga beside the model.
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "skin.bmp").write_bytes(b"image")
+    (tmp_path / "skin.tga").write_bytes(b"image")
+    extensions = (".bmp", ".tga", ".png", ".jpg")
+    assert find_file("sub/skin.tga", [tmp_path], extensions) == tmp_path / "sub" / "skin.bmp"
+    assert find_file("sub/skin.tga", [tmp_path]) == tmp_path / "skin.tga"  # no extensions: the base name
+    assert find_file('"SUB\\Skin"', [tmp_path], extensions) == tmp_path / "sub" / "skin.bmp"
 
 
 def test_broken_mtl_lines_are_warnings(tmp_path, caplog):

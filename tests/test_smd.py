@@ -131,6 +131,50 @@ def test_long_and_exponent_numbers_read_exactly(tmp_path):
     assert m.mesh.uvs[0, 0] == 0.30000000000000004
 
 
+def test_nineteen_digit_numbers_do_not_overflow(tmp_path):
+    # The SMD parser once took 19 digits into an int64: 9999999999999999999 wrapped round to
+    # -8.4e18 (and passed as exact); the shared parser (`_numbers`) takes 18 and re-reads the rest.
+    tokens = ["9999999999999999999", "09289090353307920.424", "999999999999999999", "9007199254740993"]
+    line = f"0 {tokens[0]} {tokens[1]} {tokens[2]} 0 0 1 0 0 1 0 {tokens[0]}"
+    m = smd.read(put(tmp_path, source_file(line, f"0 {tokens[3]} 0 0 0 0 1 0 0", TRI)))
+    np.testing.assert_array_equal(m.mesh.positions[0], [float(t) for t in tokens[:3]])
+    assert m.mesh.positions[1, 0] == float(tokens[3])
+    np.testing.assert_array_equal(m.mesh.bone_weights[:, 0], 1.0)  # a weight, not a negative one
+
+
+_DECIMAL = st.builds(
+    lambda sign, whole, frac, exp: sign + whole + frac + exp,
+    st.sampled_from(["", "-", "+"]),
+    st.text("0123456789", max_size=22),
+    st.none().map(lambda _: "") | st.text("0123456789", max_size=22).map(lambda d: "." + d),
+    st.none().map(lambda _: "")
+    | st.tuples(st.sampled_from("eE"), st.sampled_from(["", "-", "+"]), st.integers(0, 400)).map(
+        lambda t: f"{t[0]}{t[1]}{t[2]}"
+    ),
+).filter(lambda t: any(c.isdigit() for c in t.split("e")[0].split("E")[0]))
+
+
+@settings(max_examples=500, deadline=None)
+@given(_DECIMAL)
+def test_the_shared_number_parser_agrees_with_python(text):
+    # `_numbers`, used by both scanners: EXACT means float()'s double bit for bit, in both entry points;
+    # INEXACT (re-read by the callers) an approximation of it.
+    from meshreducer.io import _numbers
+
+    buf = np.frombuffer(text.encode(), np.uint8)
+    value, status = _numbers.parse_float(buf, 0, len(buf))
+    token_value, end, token_status = _numbers.float_token(buf, 0, len(buf))
+    expected = float(text)
+    assert end == len(buf) and token_status == status
+    assert status in (_numbers.EXACT, _numbers.INEXACT)
+    if status == _numbers.EXACT:
+        assert (
+            np.float64(value).tobytes() == np.float64(expected).tobytes() == np.float64(token_value).tobytes()
+        )
+    elif np.isfinite(expected) and abs(expected) > 1e-300:
+        assert value == pytest.approx(expected, rel=1e-13)
+
+
 def test_long_numbers_in_an_animation_smd_read_exactly(tmp_path):
     # An animation SMD has no vertex rows: the exact re-read of long numbers once indexed them anyway.
     text = 'version 1\nnodes\n0 "a" -1\nend\nskeleton\ntime 0\n0 5.87830476005991e-17 0 0 0 0 0\nend\n'
@@ -315,6 +359,15 @@ def test_texture_lookup(tmp_path, material, file_name):
     mat = smd.read(p).materials[0]
     assert mat.name == material and mat.texture_name == material
     assert mat.texture == tmp_path / file_name
+
+
+def test_texture_lookup_in_a_sub_folder_and_with_backslashes(tmp_path):
+    # The readers' one lookup (`textures.find_file`): every part case-insensitively, Windows separators.
+    (tmp_path / "Maps").mkdir()
+    (tmp_path / "Maps" / "Skin.TGA").write_bytes(b"image")
+    for material in ("maps/skin.tga", "MAPS\\skin", "maps\\SKIN.bmp"):
+        mat = smd.read(put(tmp_path, GOLDSRC.replace("skin.bmp", material))).materials[0]
+        assert mat.texture == tmp_path / "Maps" / "Skin.TGA", material
 
 
 def test_texture_missing_is_none(tmp_path):

@@ -5,9 +5,8 @@ continues it), the physical line each starts on, its kind (``v``, ``vt``, ``vn``
 sizes the second pass allocates. `parse_statements` then reads every ``v``/``vt``/``vn``/``f`` in file
 order, so relative (negative) indices count the elements read so far, as the format says.
 
-Numbers are read exactly: a decimal whose digits make an integer up to 2^53 and whose power of ten
-is at most 22 is one correctly rounded multiplication or division (Clinger's fast path, "How to read floating point
-numbers accurately", 1990); anything else is copied to a side buffer that numpy's `strtod` reads.
+Numbers are read exactly by `_numbers.parse_float` where that is one correctly rounded operation;
+the others (`INEXACT`) are copied to a side buffer that numpy's `strtod` reads.
 Kernels report errors as a code plus the statement and token where they happened; the caller words them.
 """
 
@@ -16,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._jit import jit
+from ._numbers import INEXACT, MALFORMED, MAX_DIGITS, parse_float
 
 # Statement kinds
 BLANK = 0  # empty line or comment
@@ -38,9 +38,6 @@ V_RANGE = 7
 VT_RANGE = 8
 VN_RANGE = 9
 SHORT_FACE = 10
-
-_POW10 = np.array([10.0**k for k in range(23)])  # exact in float64
-_EXACT_INTEGER = 2**53  # integers up to this are exact in float64
 
 
 @jit
@@ -183,79 +180,6 @@ def _next_token(data, i, end):
 
 
 @jit
-def _parse_float(data, s, e):
-    """(value, status) of data[s:e]: status 0 ok, 1 needs the exact slow path, 2 malformed, 3 nan/inf."""
-    i = s
-    negative = False
-    if i < e and (data[i] == 45 or data[i] == 43):
-        negative = data[i] == 45
-        i += 1
-    if i < e and ((data[i] | 32) == 105 or (data[i] | 32) == 110):  # inf, infinity, nan
-        while i < e and 97 <= (data[i] | 32) <= 122:
-            i += 1
-        return 0.0, (3 if i == e else 2)
-    mantissa = 0
-    digits = 0  # digits from the first non-zero one on
-    exponent = 0  # value = mantissa x 10^exponent
-    start = i
-    while i < e and 48 <= data[i] <= 57:
-        if digits < 18:
-            mantissa = mantissa * 10 + (data[i] - 48)
-            if mantissa != 0:
-                digits += 1
-        else:
-            exponent += 1
-            digits += 1
-        i += 1
-    seen = i > start
-    if i < e and data[i] == 46:  # '.'
-        i += 1
-        start = i
-        while i < e and 48 <= data[i] <= 57:
-            if digits < 18:
-                mantissa = mantissa * 10 + (data[i] - 48)
-                exponent -= 1
-                if mantissa != 0:
-                    digits += 1
-            else:
-                digits += 1
-            i += 1
-        seen = seen or i > start
-    if not seen:
-        return 0.0, 2
-    if i < e and (data[i] | 32) == 101:  # 'e'
-        i += 1
-        exp_negative = False
-        if i < e and (data[i] == 45 or data[i] == 43):
-            exp_negative = data[i] == 45
-            i += 1
-        if i >= e:
-            return 0.0, 2
-        written = 0
-        while i < e and 48 <= data[i] <= 57:
-            if written < 100000:
-                written = written * 10 + (data[i] - 48)
-            i += 1
-        exponent += -written if exp_negative else written
-    if i != e:
-        return 0.0, 2
-    if mantissa == 0:
-        return (-0.0 if negative else 0.0), 0
-    if digits > 18:
-        return 0.0, 1
-    while mantissa > _EXACT_INTEGER and mantissa % 10 == 0:  # trailing zeros: 1.0000000000000000
-        mantissa //= 10
-        exponent += 1
-    if mantissa > _EXACT_INTEGER:
-        return 0.0, 1
-    if exponent < -22 or exponent > 22:
-        return 0.0, 1
-    value = float(mantissa)
-    value = value * _POW10[exponent] if exponent >= 0 else value / _POW10[-exponent]
-    return (-value if negative else value), 0
-
-
-@jit
 def _read_int(data, i, e):
     """(value, next offset, ok) of a signed decimal integer starting at i and ending at e or a '/'."""
     negative = False
@@ -267,7 +191,7 @@ def _read_int(data, i, e):
     while i < e and 48 <= data[i] <= 57:
         value = value * 10 + (data[i] - 48)
         i += 1
-    ok = start < i <= start + 18 and (i == e or data[i] == 47)
+    ok = start < i <= start + MAX_DIGITS and (i == e or data[i] == 47)
     return (-value if negative else value), i, ok
 
 
@@ -377,14 +301,14 @@ def parse_statements(data, starts, ends, kinds, counts):
         found = 0
         s, e = _next_token(data, e, end)
         while s < end:
-            value, status = _parse_float(data, s, e)
-            if status >= 2:
-                error[0] = BAD_NUMBER if status == 2 else NOT_FINITE
+            value, status = parse_float(data, s, e)
+            if status > INEXACT:
+                error[0] = BAD_NUMBER if status == MALFORMED else NOT_FINITE
                 error[1] = li
                 error[2] = s
                 error[3] = e
                 break
-            if status == 1:
+            if status == INEXACT:
                 slow_slots = _grow(slow_slots, n_slow + 1)
                 slow_slots[n_slow] = base + found
                 n_slow += 1

@@ -8,8 +8,7 @@ looked up when read (`Material.extra_textures`) and named again relative to the 
 
 Texture statements carry options before the file name, and some exporters (Maya's `bump X.png -bm 1`)
 put them after it; each option has a known number of arguments, so whatever is left is the file name,
-spaces included. Texture files are looked up relative to the MTL file, case-insensitively, with
-Windows backslashes, and finally by their base name alone.
+spaces included. Texture files are looked up relative to the MTL file (`textures.find_file`).
 """
 
 from __future__ import annotations
@@ -17,12 +16,13 @@ from __future__ import annotations
 import logging
 import os
 import re
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from .._logging import more_hint
 from ..model import Material
 from ._common import byte_order_mark, utf16_without_bom
+from .textures import find_file
 
 log = logging.getLogger(__name__)
 
@@ -120,67 +120,6 @@ def _texture_name_span(arguments: str) -> tuple[tuple[int, int], dict[str, list[
     if not name_spans:
         return (0, 0), options
     return (name_spans[0][0], name_spans[-1][1]), options
-
-
-def _child_case_insensitive(folder: Path, name: str) -> Path | None:
-    exact = folder / name
-    if exact.exists() or name in ("", ".", ".."):
-        return exact
-    try:
-        entries = os.listdir(folder)
-    except OSError:
-        return None
-    low = name.lower()
-    for entry in entries:
-        if entry.lower() == low:
-            return folder / entry
-    return None
-
-
-def _walk_case_insensitive(start: Path, parts: Sequence[str]) -> Path | None:
-    current = start
-    for part in parts:
-        found = _child_case_insensitive(current, part)
-        if found is None:
-            return None
-        current = found
-    return current if current.is_file() else None
-
-
-def find_file(name: str, folders: Iterable[Path]) -> Path | None:
-    """The existing file a material file or texture `name` means, looked up from `folders` in turn:
-    as written, then case-insensitively, then by its base name alone. An absolute, normalised path,
-    or None when nothing matches."""
-    found = _find_file(name, folders)
-    return None if found is None else Path(os.path.abspath(found))
-
-
-def _find_file(name: str, folders: Iterable[Path]) -> Path | None:
-    cleaned = name.strip().strip('"').replace("\\", "/")
-    if not cleaned:
-        return None
-    as_path = Path(cleaned)
-    folders = list(folders)
-    if as_path.is_absolute():
-        if as_path.is_file():
-            return as_path
-        found = _walk_case_insensitive(Path(as_path.anchor), as_path.parts[1:])
-        if found is not None:
-            return found
-    else:
-        parts = [p for p in cleaned.split("/") if p]
-        for folder in folders:
-            found = _walk_case_insensitive(folder, parts)
-            if found is not None:
-                return found
-    base = cleaned.rsplit("/", 1)[-1]
-    if ":" in base:  # a drive letter with no slash: "C:texture.png"
-        base = base.split(":")[-1]
-    for folder in folders:
-        found = _walk_case_insensitive(folder, [base])
-        if found is not None:
-            return found
-    return None
 
 
 def read_mtl(path: Path, search_folders: Sequence[Path] = ()) -> list[Material]:

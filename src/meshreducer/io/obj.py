@@ -42,13 +42,12 @@ from ._common import MAX_COORDINATE, first_huge, to_utf8, utf16_without_bom
 from .mtl import (
     decode_text,
     extra_statements,
-    find_file,
     format_mtl,
     log_missing_textures,
     read_mtl,
     texture_reference,
 )
-from .textures import copy_texture
+from .textures import copy_texture, find_file
 
 log = logging.getLogger(__name__)
 

@@ -1,5 +1,10 @@
-"""Texture files that writers copy beside the model they write: one lookup and one copy rule for every
-format.
+"""Texture files: one lookup for every reader (and the SMD writer), one copy rule for every writer.
+
+`find_file(name, folders, extensions)` is the file a model's texture (or an OBJ's material library)
+`name` means: looked up relative to the model's folder (`folders`, in turn), as written, else
+case-insensitively part by part (Windows backslashes are separators), else by its base name alone;
+with `extensions` (an SMD's material line, which studiomdl also looks up with an image extension
+added or replacing its own), ``name.ext`` and ``stem.ext`` are tried next, in that order.
 
 `copy_texture(source, folder)` puts `source` into `folder` under its own file name and returns the path
 that the written model is to name. A file of that name already there (compared case-insensitively, as
@@ -15,6 +20,7 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from ._atomic import atomic_write
@@ -23,6 +29,90 @@ log = logging.getLogger(__name__)
 
 _CHUNK = 1 << 20
 _MAX_RENAMES = 1000
+
+# The image files studiomdl takes for an SMD material line without its extension (GoldSrc: .bmp).
+IMAGE_EXTENSIONS = (".bmp", ".tga", ".png", ".jpg")
+
+
+def find_file(name: str, folders: Iterable[Path], extensions: Sequence[str] = ()) -> Path | None:
+    """The existing file `name` means, looked up from `folders` (see the module docstring): an
+    absolute, normalised path, or None when nothing matches. Every form of the name is tried where
+    it points before any is tried by its base name alone."""
+    folders = list(folders)
+    names = [n for n in _with_extensions(name, extensions) if n]
+    for find in (_find_as_written, _find_by_base_name):
+        for candidate in names:
+            found = find(candidate, folders)
+            if found is not None:
+                return Path(os.path.abspath(found))
+    return None
+
+
+def _with_extensions(name: str, extensions: Sequence[str]) -> list[str]:
+    """`name` without blanks and quotes around it, with forward slashes; then + each extension, then
+    its stem + each (when it has one)."""
+    cleaned = name.strip().strip('"').replace("\\", "/")
+    if not extensions:
+        return [cleaned]
+    base = cleaned.rsplit("/", 1)[-1]
+    folder = cleaned[: len(cleaned) - len(base)]
+    stem, dot, _ = base.rpartition(".")
+    names = [cleaned] + [cleaned + x for x in extensions]
+    if dot and stem:
+        names += [folder + stem + x for x in extensions]
+    return names
+
+
+def _child_case_insensitive(folder: Path, name: str) -> Path | None:
+    exact = folder / name
+    if exact.exists() or name in ("", ".", ".."):
+        return exact
+    try:
+        entries = os.listdir(folder)
+    except OSError:
+        return None
+    low = name.lower()
+    for entry in entries:
+        if entry.lower() == low:
+            return folder / entry
+    return None
+
+
+def _walk_case_insensitive(start: Path, parts: Sequence[str]) -> Path | None:
+    current = start
+    for part in parts:
+        found = _child_case_insensitive(current, part)
+        if found is None:
+            return None
+        current = found
+    return current if current.is_file() else None
+
+
+def _find_as_written(cleaned: str, folders: list[Path]) -> Path | None:
+    """`cleaned` (see `_with_extensions`) where it points: absolute, or relative to each folder."""
+    as_path = Path(cleaned)
+    if as_path.is_absolute():
+        if as_path.is_file():
+            return as_path
+        return _walk_case_insensitive(Path(as_path.anchor), as_path.parts[1:])
+    parts = [p for p in cleaned.split("/") if p]
+    for folder in folders:
+        found = _walk_case_insensitive(folder, parts)
+        if found is not None:
+            return found
+    return None
+
+
+def _find_by_base_name(cleaned: str, folders: list[Path]) -> Path | None:
+    """The base name of `cleaned` in each folder."""
+    base = cleaned.rsplit("/", 1)[-1]
+    if ":" in base:  # a drive letter with no slash: "C:texture.png"
+        base = base.split(":")[-1]
+    for folder in folders:
+        found = _walk_case_insensitive(folder, [base])
+        if found is not None:
+            return found
+    return None
 
 
 def _entries(folder: Path) -> dict[str, str]:
