@@ -39,6 +39,6 @@ def gl_context():
 def stderr_lines(text: str) -> list[str]:
     """The lines a command wrote on stderr, less the first-run kernel notice (which depends on what
     earlier tests left in the kernel cache, not on the command)."""
-    from meshreducer.cli import NOTICE
+    from meshreducer._console import NOTICE
 
     return [line for line in text.strip().splitlines() if not line.startswith(NOTICE)]

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from meshreducer.cli import KernelNotice
+from meshreducer._console import KernelNotice
 
 PACKAGE = Path(__import__("meshreducer").__file__).parent
 
