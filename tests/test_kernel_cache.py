@@ -73,6 +73,14 @@ def installed() -> Iterator[Path]:
         shutil.rmtree(top)
 
 
+def _interpreter_runs_as_the_other_user() -> None:
+    """This interpreter must start for the other user: one installed in root's home, or linked to a
+    libpython there, does not (pyenv's shared builds), and that says nothing about our cache."""
+    proc = subprocess.run([*_other_user(), sys.executable, "-c", "pass"], capture_output=True, text=True)
+    if proc.returncode != 0:
+        pytest.skip(f"{sys.executable} does not start as another user: {proc.stderr.strip()[-200:]}")
+
+
 def _probe(top: Path, home: Path) -> dict:
     env = {
         "PATH": os.environ.get("PATH", "/usr/bin:/bin"),
@@ -92,6 +100,7 @@ def _probe(top: Path, home: Path) -> dict:
 
 
 def test_a_read_only_install_caches_its_kernels_in_the_users_cache_folder(installed):
+    _interpreter_runs_as_the_other_user()
     home = _owned_by_runner(installed / "home")
     first = _probe(installed, home)
     second = _probe(installed, home)
@@ -103,6 +112,7 @@ def test_a_read_only_install_caches_its_kernels_in_the_users_cache_folder(instal
 
 
 def test_with_no_writable_cache_folder_the_kernels_are_cached_in_a_private_temporary_one(installed):
+    _interpreter_runs_as_the_other_user()
     home = installed / "no-such-home"  # as for a service account: nothing of the user's can be written
     first = _probe(installed, home)
     second = _probe(installed, home)

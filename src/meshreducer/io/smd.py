@@ -234,7 +234,7 @@ def _map_ids(sc: Scan, lookup, ids: np.ndarray, lines: np.ndarray, what: str, al
         pos = np.minimum(np.searchsorted(sorted_ids, ids), max(b - 1, 0))
         found = sorted_ids[pos] == ids if b else np.zeros(len(ids), bool)
         out = np.where(found, order[pos] if b else 0, -1)
-        bad = ~found & ~((ids == -1) if allow_root else False)
+        bad = ~found & (ids != -1) if allow_root else ~found  # (~ on a Python bool is deprecated)
     if bad.any():
         i = int(np.argmax(bad))
         raise MeshFormatError(
