@@ -16,6 +16,7 @@ import signal
 import subprocess
 import sys
 import time
+from html.parser import HTMLParser
 from pathlib import Path
 
 import pytest
@@ -243,8 +244,16 @@ def _in_process(*args: str):
 @pytest.mark.parametrize(
     "args, message",
     [
-        ((), "give the levels"),
         (("--ratio", "0.5", "--triangles", "100"), "not both"),
+        (
+            ("--ratio", "0.5", "--levels", "2"),
+            "--ratio/--triangles make plain reductions, --levels a LOD set",
+        ),
+        (("--triangles", "100", "--pixels", "2"), "--pixels a LOD set: not both"),
+        (("--levels", "2", "--ratios", "0.5"), "give --levels or --ratios, not both"),
+        (("--ratios", "0.5,0.6"), "ratios must fall"),
+        (("--max-error", "0"), "max error must be > 0"),
+        (("--measure",), "a LOD set is always measured"),
         (("--ratio", "1.5"), "ratio must be in (0, 1]"),
         (("--ratio", "half"), "'half' is not a number"),
         (("--ratio", "0.5", "--formats", "fbx"), "unknown format 'fbx'"),
@@ -448,6 +457,38 @@ def test_a_crashing_worker_fails_only_its_model(clean, tmp_path: Path) -> None:
     assert {a for a, _ in jobs.values()} == {"skip"}
 
 
+def test_a_crashing_dask_worker_fails_only_its_model(clean, tmp_path: Path, monkeypatch) -> None:
+    # Dask's nanny restarts a worker that dies and the scheduler retries its task elsewhere; after
+    # allowed-failures + 1 deaths the task fails with KilledWorker. The others must all be made, as
+    # the pool makes them (a model queued on a worker that died is suspect to Dask too: the batch
+    # gives each worker only the model it runs).
+    pytest.importorskip(
+        "dask.distributed", reason="Dask is an optional extra: pip install 'meshreducer[dask]'"
+    )
+    import dask
+
+    source, out = clean[0], tmp_path / "out"
+    monkeypatch.setenv(b.CRASH_HOOK, "ref.SMD")  # the workers the LocalCluster spawns inherit it
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}):  # two deaths, not four: time
+        result = b.run_batch(
+            b.plan_batch([source], out, _settings()), jobs=2, backend="dask", keep_going=True
+        )
+    status = {o.model.id: o.status for o in result.outcomes}
+    assert status == {
+        "creature/creature.smd": "made",
+        "goldsrc-dwarf/ref.SMD": "failed",
+        "obj-cottage/cottage.obj": "made",
+        "source-goblin/Goblin_Reference.smd": "made",
+    }, [o.reason for o in result.failed]
+    error = result.failed[0].record["error"]
+    assert (
+        error
+        == f"{source / 'goldsrc-dwarf' / 'ref.SMD'}: the worker process died (a Dask worker on each of 2 tries) while making this model"
+    )
+    made, reference = _outputs(out), _outputs(clean[1])
+    assert made == {k: v for k, v in reference.items() if not k.startswith("goldsrc-dwarf/")}
+
+
 def test_a_killed_run_resumes_to_what_one_clean_run_gives(clean, tmp_path: Path) -> None:
     source, clean, killed = clean[0], clean[1], tmp_path / "killed"
     # slowed down (after each output a worker sleeps), killed with its workers once one model is done
@@ -478,6 +519,165 @@ def test_a_killed_run_resumes_to_what_one_clean_run_gives(clean, tmp_path: Path)
     assert _manifest(killed) == _manifest(clean)
     leftovers = [p for p in killed.rglob(".*.tmp")]
     assert leftovers == [], leftovers
+
+
+# ------------------------------------------------------------------------------------ LOD sets
+
+
+LOD_ARGS = ("--levels", "2", "--frames", "4")
+
+
+class _Cells(HTMLParser):
+    """The report's table cells per model section: {model id: [[cell text, ...] per row]}."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.models: dict[str, list[list[str]]] = {}
+        self.model: str | None = None
+        self.cell: list[str] | None = None
+
+    def handle_starttag(self, tag, attrs) -> None:
+        attrs = dict(attrs)
+        if tag == "section" and "data-model" in attrs:
+            self.model = attrs["data-model"]
+            self.models[self.model] = []
+        elif tag == "tr" and self.model is not None:
+            self.models[self.model].append([])
+        elif tag in ("td", "th") and self.model is not None:
+            self.cell = []
+
+    def handle_endtag(self, tag) -> None:
+        if tag in ("td", "th") and self.cell is not None:
+            self.models[self.model][-1].append("".join(self.cell).strip())
+            self.cell = None
+        elif tag == "section":
+            self.model = None
+
+    def handle_data(self, data) -> None:
+        if self.cell is not None:
+            self.cell.append(data)
+
+
+@pytest.fixture(scope="module")
+def lod_run(corpus: Path, tmp_path_factory) -> dict:
+    """`meshreducer batch --levels 2 --frames 4 --report` over the goblin (Source) and the dwarf
+    (GoldSrc), and `meshreducer lod` with the same options on each."""
+    folder = tmp_path_factory.mktemp("lodset")
+    src, out, page = folder / "src", folder / "out", folder / "report.html"
+    for name in ("source-goblin", "goldsrc-dwarf"):
+        _copy_tree(corpus / name, src / name)
+    r = _cli(str(src), "-o", str(out), *LOD_ARGS, "-j", "2", "--report", str(page), "-v", env=_env())
+    assert r.returncode == 0, r.stderr
+    sets = {}
+    for name, ref, anim in (("goblin", "source-goblin/Goblin_Reference.smd", "source-goblin/Goblin_Anim.smd"),
+                            ("dwarf", "goldsrc-dwarf/ref.SMD", "goldsrc-dwarf/run.SMD")):  # fmt: skip
+        sets[name] = folder / f"lod-{name}"
+        lod = subprocess.run(
+            [sys.executable, "-m", "meshreducer", "lod", str(src / ref), "--anim", str(src / anim),
+             "-o", str(sets[name]), *LOD_ARGS, "-q"],
+            capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+        assert lod.returncode == 0, lod.stderr
+    return {"src": src, "out": out, "page": page, "run": r, "sets": sets}
+
+
+def test_lod_options_give_the_set_meshreducer_lod_gives(lod_run: dict) -> None:
+    out, sets = lod_run["out"], lod_run["sets"]
+    records = {
+        json.loads(line)["model"]: json.loads(line) for line in (out / b.MANIFEST).read_text().splitlines()
+    }
+    for model_id, name, qc in (
+        ("source-goblin/Goblin_Reference.smd", "goblin", "Goblin_Reference_lod.qc"),
+        ("goldsrc-dwarf/ref.SMD", "dwarf", None),
+    ):
+        folder = Path(model_id).parent
+        facts = json.loads((sets[name] / "lods.json").read_text())
+        expected = [lv for lv in facts["levels"] if lv["level"] > 0]
+        assert len(expected) == 2
+        # the same LOD files, byte for byte, and for Source the same QC fragment
+        for lv in expected:
+            assert (out / folder / lv["file"]).read_bytes() == (sets[name] / lv["file"]).read_bytes(), lv[
+                "file"
+            ]
+        written = sorted(p.name for p in (out / folder).iterdir() if p.suffix.lower() in (".smd", ".qc"))
+        lod_files = sorted(p.name for p in sets[name].iterdir() if p.suffix.lower() in (".smd", ".qc"))
+        assert written == lod_files
+        if qc is None:
+            assert not list((out / folder).glob("*.qc"))
+        else:
+            text = (out / folder / qc).read_text()
+            assert text == (sets[name] / qc).read_text() and text.count("$lod ") == 2
+        # the manifest has each LOD's figures as lods.json has them (switch points too)
+        record = records[model_id]
+        assert record["measured"] == facts["measured"] == "posed"
+        keys = ("level", "triangles", "vertices", "hausdorff", "hausdorff_rel", "rms", "rms_rel",
+                "source_threshold", "screen_fraction")  # fmt: skip
+        assert [{k: lv[k] for k in keys} for lv in record["levels"]] == [
+            {k: lv[k] for k in keys} for lv in expected
+        ]
+        if qc is not None:
+            assert [o["path"] for o in record["outputs"] if o["format"] == "qc"] == [f"{folder}/{qc}"]
+    assert "$lod " in lod_run["run"].stdout  # -v: each model's line gives its thresholds
+
+
+def test_the_report_shows_each_lods_thresholds(lod_run: dict) -> None:
+    parser = _Cells()
+    parser.feed(lod_run["page"].read_text())
+    records = {
+        json.loads(line)["model"]: json.loads(line)
+        for line in (lod_run["out"] / b.MANIFEST).read_text().splitlines()
+    }
+    assert sorted(parser.models) == sorted(records)
+    for model_id, rows in parser.models.items():
+        head, lod0, *levels = rows
+        assert head[:8] == [
+            "LOD",
+            "triangles",
+            "kept",
+            "vertices",
+            "Hausdorff (posed)",
+            "RMS",
+            "$lod",
+            "screen",
+        ]
+        assert lod0[0] == "LOD0"
+        figures = records[model_id]["levels"]
+        assert len(levels) == len(figures) == 2
+        for row, lv in zip(levels, figures, strict=True):
+            assert row[0] == f"LOD{lv['level']}" and row[1] == f"{lv['triangles']:,}"
+            assert row[4].startswith(f"{100 * lv['hausdorff_rel']:.3g}%")
+            assert row[6] == f"{lv['source_threshold']:.4g}" and float(row[6]) > 0
+            assert row[7] == f"{100 * lv['screen_fraction']:.3g}%"
+    # and a browser shows every model's section with its thresholds (where Chromium is installed)
+    look = _chromium_look(lod_run["page"])
+    if look is not None:
+        shown = {m["id"]: m for m in look()["models"]}
+        assert sorted(shown) == sorted(records) and all(m["shown"] for m in shown.values())
+        for model_id, m in shown.items():
+            for lv in records[model_id]["levels"]:
+                assert f"{lv['source_threshold']:.4g}" in m["text"], (model_id, m["text"])
+
+
+def test_changed_lod_options_rerun_and_unchanged_skip(lod_run: dict, tmp_path: Path) -> None:
+    src, out = tmp_path / "src", tmp_path / "out"
+    _copy_tree(lod_run["src"], src, folder_times=True)
+    _copy_tree(lod_run["out"], out)
+    # the clone's inputs have new stats: hashed again, found unchanged (no work)
+    r = _cli(str(src), "-o", str(out), *LOD_ARGS, "-v", env=_env())
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.count("unchanged ") == 2 and "made " not in r.stdout, r.stdout
+    plan = b.plan_batch([src], out, b.Settings(lod=b.LodOptions(levels=2, frames=4, pixels=2.0)))
+    assert {(j.action, j.reason) for j in b.decide(plan, b.Manifest(out))} == {("make", "settings changed")}
+    # one level fewer: made again, the second level's files and the QC's second $lod are gone
+    r = _cli(str(src), "-o", str(out), "--levels", "1", "--frames", "4", "-v", env=_env())
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.count("made ") == 2 and "(settings changed)" in r.stdout, r.stdout
+    goblin = out / "source-goblin"
+    assert (goblin / "Goblin_Reference_lod1.smd").is_file() and not (
+        goblin / "Goblin_Reference_lod2.smd"
+    ).exists()
+    assert (goblin / "Goblin_Reference_lod.qc").read_text().count("$lod ") == 1
+    assert not (out / "goldsrc-dwarf" / "ref_lod2.smd").exists()
 
 
 # ------------------------------------------------------------------------------------------ formats
@@ -523,11 +723,12 @@ try {
 """
 
 
-def test_report_shows_every_model_in_chromium(broken: dict, gl_context) -> None:
+def _chromium_look(page: Path):
+    """A function that opens `page` in headless Chromium and returns its model sections and failures
+    as shown; None when node, Debian's chromium or playwright-core is missing."""
     node = shutil.which("node")
     if node is None or not PLAYWRIGHT.is_dir() or not Path(CHROMIUM).is_file():
-        pytest.skip("needs node, Debian's chromium and playwright-core (npm ci --prefix tests/clients)")
-    page, bad = broken["page"], broken["bad"]
+        return None
     script = page.parent / "look.mjs"
     script.write_text(_LOOK)
 
@@ -541,6 +742,14 @@ def test_report_shows_every_model_in_chromium(broken: dict, gl_context) -> None:
         assert seen.returncode == 0, seen.stderr
         return json.loads(seen.stdout)
 
+    return look
+
+
+def test_report_shows_every_model_in_chromium(broken: dict, gl_context) -> None:
+    page, bad = broken["page"], broken["bad"]
+    look = _chromium_look(page)
+    if look is None:
+        pytest.skip("needs node, Debian's chromium and playwright-core (npm ci --prefix tests/clients)")
     shown = look()
     models = {m["id"]: m for m in shown["models"]}
     assert sorted(models) == [

@@ -13,6 +13,15 @@ from pathlib import Path
 import click
 
 from ._cli_common import method_option, set_placement_option
+from ._cli_lod import (
+    frames_option,
+    levels_option,
+    max_error_option,
+    parse_ratios,
+    pixels_option,
+    poses_option,
+    ratios_option,
+)
 from ._console import Progress
 
 EXIT_FAILED = 1  # a model failed (its line says why)
@@ -34,19 +43,36 @@ def _numbers(values: tuple[str, ...], kind: type, option: str) -> list:
     return out
 
 
-def _settings(ratios, triangles, method, formats, seed, smd_flavor, measure, placement):
-    from .batch import BatchUsageError, Level, Settings
+def _settings(ctx: click.Context, ratio, triangles, lod_options: dict, common: dict):
+    """Plain reductions (--ratio/--triangles) or a LOD set (the lod options; the default: 3 levels)."""
+    from .batch import BatchUsageError, Level, LodOptions, Settings
 
-    r = _numbers(ratios, float, "--ratio")
+    r = _numbers(ratio, float, "--ratio")
     t = _numbers(triangles, int, "--triangles")
     if r and t:
         raise click.UsageError("give --ratio or --triangles, not both")
-    if not r and not t:
-        raise click.UsageError("give the levels: --ratio 0.5,0.25,0.1 or --triangles 2000,500")
-    names = tuple(f.strip().lower() for f in (formats or "").split(",") if f.strip())
+    given = [
+        f"--{name.replace('_', '-')}"
+        for name in ("levels", "ratios", "max_error", "pixels", "frames")
+        if ctx.get_parameter_source(name) is not click.core.ParameterSource.DEFAULT
+    ]
+    if (r or t) and given:
+        raise click.UsageError(
+            f"--ratio/--triangles make plain reductions, {' and '.join(given)} a LOD set: not both"
+        )
+    names = tuple(f.strip().lower() for f in (common.pop("formats") or "").split(",") if f.strip())
     try:
-        levels = tuple(Level(ratio=x) for x in r) + tuple(Level(triangles=n) for n in t)
-        return Settings(levels, method, names, seed, smd_flavor, measure, placement)
+        if r or t:
+            levels = tuple(Level(ratio=x) for x in r) + tuple(Level(triangles=n) for n in t)
+            return Settings(levels, formats=names, **common)
+        lod = LodOptions(
+            levels=lod_options["levels"],
+            ratios=parse_ratios(lod_options["ratios"]),
+            max_error=lod_options["max_error"],
+            pixels=lod_options["pixels"],
+            frames=lod_options["frames"],
+        )
+        return Settings(formats=names, lod=lod, **common)
     except BatchUsageError as e:
         raise click.UsageError(str(e)) from None
 
@@ -68,14 +94,16 @@ class _Lines:
 
 def _made_line(outcome) -> str:
     record = outcome.record
-    lods = ", ".join(f"{lv['triangles']:,}" for lv in record.get("levels", []))
-    return (
-        f"made {outcome.model.id} ({outcome.reason}): {record.get('triangles', 0):,} -> {lods} triangles, "
-        f"{record.get('seconds') or 0:.2f} s"
-    )
+    levels = record.get("levels", [])
+    lods = ", ".join(f"{lv['triangles']:,}" for lv in levels) or "no LOD (none would be 1.5x smaller)"
+    line = f"made {outcome.model.id} ({outcome.reason}): {record.get('triangles', 0):,} -> {lods} triangles"
+    if any("source_threshold" in lv for lv in levels):
+        line += "; $lod " + ", ".join(f"{lv['source_threshold']:.4g}" for lv in levels)
+    return line + f", {record.get('seconds') or 0:.2f} s"
 
 
 def _print_plan(plan, jobs) -> None:
+    click.echo(f"levels: {plan.settings.describe_levels()}")
     counts = {"make": 0, "skip": 0, "thumbnail": 0}
     for note in plan.notes:
         click.echo(f"meshreducer: warning: {note}", err=True)
@@ -91,6 +119,10 @@ def _print_plan(plan, jobs) -> None:
             anims = f"; animations: {names}"
         click.echo(f"{m.id} ({m.kind}{anims})")
         outputs = ", ".join(o.path.as_posix() for o in m.outputs)
+        if m.qc is not None:
+            outputs += f", {m.qc.as_posix()} (Source only)"
+        if plan.settings.lod is not None:
+            outputs += " (at most: the chain ends where a level would add little)"
         if job.action == "make":
             click.echo(f"  make ({job.reason}): {outputs}")
         elif job.action == "thumbnail":
@@ -110,16 +142,27 @@ def _print_plan(plan, jobs) -> None:
 @click.option(
     "-o", "--output", "out", required=True, type=click.Path(file_okay=False), help="The folder to write into."
 )
+@levels_option
+@ratios_option
+@max_error_option
+@pixels_option
+@frames_option
 @click.option(
     "--ratio",
-    "ratios",
+    "ratio",
     multiple=True,
-    help="Fractions of triangles to keep, one LOD each: repeatable or a comma list (0.5,0.25,0.1).",
+    help="Plain reductions instead of a LOD set: fractions of the triangles, one LOD each, each made as "
+    "'meshreducer reduce --ratio' makes it (not measured unless --measure; no switch points, no QC "
+    "fragment); repeatable or a comma list (0.5,0.25,0.1).",
 )
 @click.option(
-    "--triangles", "triangle_counts", multiple=True, help="Triangle counts, one LOD each (as --ratio)."
+    "--triangles",
+    "triangle_counts",
+    multiple=True,
+    help="Plain reductions to these triangle counts, one LOD each (as --ratio).",
 )
 @method_option
+@poses_option
 @click.option("--formats", help="Output formats, a comma list of smd, obj, glb [default: each model's own].")
 @click.option(
     "--smd-flavor",
@@ -128,7 +171,11 @@ def _print_plan(plan, jobs) -> None:
 )
 @set_placement_option
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed (shortest-edge sampling).")
-@click.option("--measure", is_flag=True, help="Also measure each LOD's Hausdorff and RMS distance.")
+@click.option(
+    "--measure",
+    is_flag=True,
+    help="With --ratio/--triangles: also measure each LOD's Hausdorff and RMS distance (a LOD set always is).",
+)
 @click.option(
     "-j",
     "--jobs",
@@ -158,9 +205,15 @@ def batch(
     ctx: click.Context,
     sources: tuple[str, ...],
     out: str,
-    ratios: tuple[str, ...],
+    levels: int | None,
+    ratios: str | None,
+    max_error: float | None,
+    pixels: float,
+    frames: int,
+    ratio: tuple[str, ...],
     triangle_counts: tuple[str, ...],
     method: str,
+    poses: str,
     formats: str | None,
     smd_flavor: str | None,
     placement: str,
@@ -176,7 +229,14 @@ def batch(
     quiet: bool,
     verbose: bool,
 ) -> None:
-    """LODs of every model below the SRC folders (OBJ, SMD, glTF), written into OUT.
+    """LOD sets of every model below the SRC folders (OBJ, SMD, glTF), written into OUT.
+
+    Each model gets the LOD set 'meshreducer lod' makes with the same options (--levels, --ratios,
+    --max-error, --pixels, --frames, --poses; default 3 levels): each LOD measured against LOD0 in
+    the poses of its animations, with its switch points, and for Source SMDs the QC fragment
+    NAME_lod.qc; the manifest and the report carry every LOD's triangles, errors and thresholds.
+    --ratio/--triangles make plain reductions instead, each as 'meshreducer reduce' makes it (exact
+    targets, no measurement but with --measure, no switch points).
 
     An SMD with triangles is a model, one without an animation; a model's animations are the
     $sequence files of a .qc that names it, else the animation SMDs of its folder whose bones match.
@@ -190,7 +250,23 @@ def batch(
     """
     from . import batch as b
 
-    settings = _settings(ratios, triangle_counts, method, formats, seed, smd_flavor, measure, placement)
+    lod_options = {
+        "levels": levels,
+        "ratios": ratios,
+        "max_error": max_error,
+        "pixels": pixels,
+        "frames": frames,
+    }
+    common = {
+        "method": method,
+        "formats": formats,
+        "seed": seed,
+        "smd_flavor": smd_flavor,
+        "measure": measure,
+        "placement": placement,
+        "poses": poses,
+    }
+    settings = _settings(ctx, ratio, triangle_counts, lod_options, common)
     if scheduler and backend == "process":
         raise click.UsageError("--scheduler is a Dask scheduler: it goes with --backend dask")
     backend = "dask" if scheduler else (backend or "process")

@@ -1,5 +1,6 @@
 """`meshreducer lod`: a model's LOD set in one go: the LOD files, `lods.json`, a table, and for Source
-the QC `$lod` blocks."""
+the QC `$lod` blocks. Its chain options (levels, ratios, max error, pixels, poses, frames) are defined
+here once; `meshreducer batch` takes the same ones (`_cli_batch`)."""
 
 from __future__ import annotations
 
@@ -21,7 +22,8 @@ from ._console import Progress
 FORMATS = {"smd": ".smd", "obj": ".obj", "glb": ".glb", "gltf": ".gltf"}
 
 
-def _ratios(value: str | None) -> list[float] | None:
+def parse_ratios(value: str | None) -> list[float] | None:
+    """The --ratios list: "0.5,0.25,0.12" -> [0.5, 0.25, 0.12]."""
     if value is None:
         return None
     try:
@@ -30,6 +32,37 @@ def _ratios(value: str | None) -> list[float] | None:
         raise click.BadParameter(
             "expected fractions separated by commas, e.g. 0.5,0.25,0.12", param_hint="--ratios"
         ) from None
+
+
+# the options of a LOD chain (`lod.lod_chain`), shared with `meshreducer batch`
+levels_option = click.option(
+    "--levels",
+    type=click.IntRange(1, 7),
+    help="Number of LODs below LOD0, each half the one before [default: 3].",
+)
+ratios_option = click.option("--ratios", help="The LODs' fractions of LOD0's triangles, e.g. 0.5,0.25,0.12.")
+max_error_option = click.option(
+    "--max-error",
+    type=float,
+    help="Worst posed Hausdorff distance a LOD may have, a fraction of the diagonal.",
+)
+pixels_option = click.option(
+    "--pixels", type=float, default=1.0, show_default=True, help="Screen error the switch points allow."
+)
+poses_option = click.option(
+    "--poses",
+    type=click.Choice(["auto", "bind"]),
+    default="auto",
+    show_default=True,
+    help="Weigh the animations' poses (auto) or the bind pose only.",
+)
+frames_option = click.option(
+    "--frames",
+    type=click.IntRange(min=1),
+    default=16,
+    show_default=True,
+    help="Frames per animation the errors are measured in.",
+)
 
 
 def _output_format(src: str, requested: str | None) -> str:
@@ -51,20 +84,10 @@ def _output_format(src: str, requested: str | None) -> str:
 @click.option(
     "-o", "--output", "folder", required=True, type=click.Path(file_okay=False), help="Folder for the set."
 )
-@click.option(
-    "--levels",
-    type=click.IntRange(1, 7),
-    help="Number of LODs below LOD0, each half the one before [default: 3].",
-)
-@click.option("--ratios", help="The LODs' fractions of LOD0's triangles, e.g. 0.5,0.25,0.12.")
-@click.option(
-    "--max-error",
-    type=float,
-    help="Worst posed Hausdorff distance a LOD may have, a fraction of the diagonal.",
-)
-@click.option(
-    "--pixels", type=float, default=1.0, show_default=True, help="Screen error the switch points allow."
-)
+@levels_option
+@ratios_option
+@max_error_option
+@pixels_option
 @click.option(
     "--qc",
     "qc_file",
@@ -75,21 +98,9 @@ def _output_format(src: str, requested: str | None) -> str:
 @click.option(
     "--format", "out_format", type=click.Choice(sorted(FORMATS)), help="LOD files' format [default: REF's]."
 )
-@click.option(
-    "--poses",
-    type=click.Choice(["auto", "bind"]),
-    default="auto",
-    show_default=True,
-    help="Weigh the animations' poses (auto) or the bind pose only.",
-)
+@poses_option
 @set_placement_option
-@click.option(
-    "--frames",
-    type=click.IntRange(min=1),
-    default=16,
-    show_default=True,
-    help="Frames per animation the errors are measured in.",
-)
+@frames_option
 @click.option("--force", is_flag=True, help="Write over the files of an earlier set.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar and no table.")
 def lod(
@@ -147,7 +158,7 @@ def lod(
         lods.chain = lod_chain(
             model,
             levels=levels,
-            ratios=_ratios(ratios),
+            ratios=parse_ratios(ratios),
             max_error=max_error,
             pixels=pixels,
             poses="auto" if poses == "auto" else None,

@@ -1,9 +1,12 @@
 """The HTML report of a batch: one self-contained page (styles inline, pictures as base64 PNG).
 
 Per model, the strip of LOD0..n drawn in one pose (made by the batch's workers with the headless
-renderer) and the table of its levels: the target asked for (the level's threshold), triangles,
-vertices and the method's error estimate (and the measured Hausdorff and RMS distances with
-``--measure``); above them, the models that failed and why. Each model's section carries
+renderer) and the table of its levels. Of a LOD set: triangles, vertices, the worst posed Hausdorff
+and the RMS distance to LOD0 (relative to its diagonal, and in model units), and the switch
+thresholds: Source's ``$lod`` value and the screen-height share (as ``meshreducer lod`` prints them),
+with the QC fragment's file. Of plain reductions: the target asked for, triangles, vertices and the
+method's error estimate (and the measured Hausdorff and RMS distances with ``--measure``). Above them,
+the models that failed and why. Each model's section carries
 ``data-model`` (its path below the sources' folder) so that a browser test can find every one.
 """
 
@@ -34,7 +37,7 @@ img.strip { display: block; max-width: 100%; margin-bottom: 8px; border: 1px sol
 table { border-collapse: collapse; font-size: 13px; }
 th, td { padding: 3px 10px; text-align: right; border-bottom: 1px solid #eceef1; }
 th:first-child, td:first-child, th:last-child, td.files { text-align: left; }
-td.files { font-family: ui-monospace, monospace; font-size: 12px; }
+td.files, span.files { font-family: ui-monospace, monospace; font-size: 12px; }
 .error { color: #a11; font-family: ui-monospace, monospace; white-space: pre-wrap; }
 """
 
@@ -65,7 +68,63 @@ def _picture(out: Path, record: dict | None) -> str:
     return f'<img class="strip" alt="LOD0 to LOD{len(record.get("levels", []))}" src="data:image/png;base64,{encoded}">'
 
 
+def _cells(cells: list[str]) -> str:
+    return "".join(f"<td>{html.escape(c)}</td>" for c in cells)
+
+
+def _distance(relative: float | None, units: float | None) -> str:
+    if relative is None:
+        return ""
+    return _percent(relative) + ("" if units is None else f" ({units:.4g})")
+
+
+def _set_table(record: dict) -> str:
+    """A LOD set's table: its levels' figures and switch thresholds (`lod.Lod.facts`)."""
+    levels = record.get("levels", [])
+    files: dict[int | None, list[str]] = {}
+    for o in record.get("outputs", []):
+        files.setdefault(o.get("level"), []).append(o["path"])
+    measured = html.escape(record.get("measured") or "posed")
+    head = [
+        "LOD",
+        "triangles",
+        "kept",
+        "vertices",
+        f"Hausdorff ({measured})",
+        "RMS",
+        "$lod",
+        "screen",
+        "files",
+    ]
+    rows = ["<tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr>"]
+    base = record.get("triangles") or 0
+    first = ["LOD0", f"{base:,}", "100%", f"{record.get('vertices', 0):,}", "-", "-", "-", "-"]
+    names = ", ".join(html.escape(p) for p in files.get(0, [])) or "the input"
+    rows.append(f'<tr>{_cells(first)}<td class="files">{names}</td></tr>')
+    for lv in levels:
+        cells = [
+            f"LOD{lv['level']}",
+            f"{lv['triangles']:,}",
+            _percent(lv["triangles"] / base if base else None),
+            f"{lv['vertices']:,}",
+            _distance(lv.get("hausdorff_rel"), lv.get("hausdorff")),
+            _distance(lv.get("rms_rel"), lv.get("rms")),
+            "" if lv.get("source_threshold") is None else f"{lv['source_threshold']:.4g}",
+            _percent(lv.get("screen_fraction")),
+        ]
+        names = ", ".join(html.escape(p) for p in files.get(lv["level"], []))
+        rows.append(f'<tr class="level">{_cells(cells)}<td class="files">{names}</td></tr>')
+    table = "<table>" + "".join(rows) + "</table>"
+    if not levels:
+        table += "<div>no LOD: the first level would not be 1.5x smaller (or passed the max error)</div>"
+    for qc in files.get(None, []):
+        table += f'<div>QC fragment: <span class="files">{html.escape(qc)}</span></div>'
+    return table
+
+
 def _table(record: dict) -> str:
+    if "lod" in record.get("settings", {}):
+        return _set_table(record)
     levels = record.get("levels", [])
     measured = any("hausdorff" in lv for lv in levels)
     files: dict[int, list[str]] = {}
@@ -123,7 +182,7 @@ def render_report(plan: Plan, result: BatchResult) -> str:
     """The page, as text."""
     outcomes = result.outcomes
     made, skipped, failed = (sum(o.status == s for o in outcomes) for s in ("made", "skipped", "failed"))
-    levels = ", ".join(lv.describe() for lv in plan.settings.levels)
+    levels = plan.settings.describe_levels()
     formats = ", ".join(plan.settings.formats) or "each model's own"
     summary = (
         f"{len(outcomes)} models from {html.escape(str(plan.root))}: {made} made, {skipped} unchanged, "

@@ -1,0 +1,300 @@
+"""Where a batch's tasks run: a pool of spawned worker processes, or Dask distributed.
+
+- **The process pool** (`run_on_processes`): one model at a time per worker, so that a worker that dies
+  (a crash, the kernel's out-of-memory killer) fails only its model and is replaced. Each worker is a
+  fresh interpreter that loads the kernels once and then takes many models.
+- **Dask** (`run_on_dask`): a ``LocalCluster`` of single-threaded worker processes on 127.0.0.1, or the
+  scheduler at an address (workers must see the same file system). At most as many tasks are handed
+  to the cluster as it has threads, so that each worker holds only the model it is making: Dask marks
+  every task a dying worker held as suspect, and fails a task that was on 4 workers that died
+  (``distributed.scheduler.allowed-failures``), which would fail a model that only waited beside one
+  that crashes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from . import __version__
+from ._batch_cache import Job
+from ._batch_plan import Plan
+from ._batch_settings import BatchUsageError
+from ._batch_worker import Task, run_task
+
+
+def make_task(plan: Plan, job: Job, thumbnails: bool) -> Task:
+    m = job.model
+    return Task(
+        kind="thumbnail" if job.action == "thumbnail" else "make",
+        model_id=m.id,
+        path=str(m.path),
+        root=str(plan.root),
+        out=str(plan.out),
+        animations=[(str(a.path), a.fps) for a in m.animations],
+        outputs=[(o.level, o.format, o.path.as_posix()) for o in m.outputs],
+        settings=plan.settings,
+        previous=job.previous,
+        thumbnail=thumbnails,
+        qc=m.qc.as_posix() if m.qc is not None else None,
+    )
+
+
+def _crash_record(task: Task, how: str) -> dict:
+    return {
+        "model": task.model_id,
+        "version": __version__,
+        "settings": task.settings.to_json(),
+        "status": "failed",
+        "error": f"{task.path}: the worker process {how} while making this model",
+        "warnings": [],
+        "seconds": None,
+        "finished_ns": time.time_ns(),
+    }
+
+
+def _exit_reason(code: int | None) -> str:
+    if code is None:
+        return "vanished"
+    if code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        hint = " (out of memory?)" if -code == signal.SIGKILL else ""
+        return f"was killed by {name}{hint}"
+    return f"exited with status {code}"
+
+
+class _KernelForward(logging.Handler):
+    """In a worker: the kernel compiles it logs, sent to the batch process (whose front end says what
+    a first run is waiting for)."""
+
+    def __init__(self, conn) -> None:
+        super().__init__(logging.DEBUG)
+        self.conn = conn
+
+    def emit(self, record: logging.LogRecord) -> None:
+        with contextlib.suppress(Exception):
+            self.conn.send(("log", record.levelno, record.msg, record.args))
+
+
+def _worker_main(conn) -> None:
+    """A pool worker: takes one task at a time until told to stop (None) or its socket closes."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the batch process's to handle
+    kernels = logging.getLogger("meshreducer.kernels")
+    kernels.addHandler(_KernelForward(conn))
+    kernels.setLevel(logging.DEBUG)
+    kernels.propagate = False
+    while True:
+        try:
+            task = conn.recv()
+        except (EOFError, OSError):
+            return
+        if task is None:
+            return
+        conn.send(("result", run_task(task)))
+
+
+def _worker_entry(fd: int) -> None:
+    """The worker process's start (``python -c``): its end of the socket pair is file descriptor `fd`."""
+    from multiprocessing.connection import Connection
+
+    _worker_main(Connection(fd))
+
+
+@dataclass
+class _Worker:
+    process: subprocess.Popen
+    conn: Any
+    task: Task | None = None
+
+
+def _start_worker() -> _Worker:
+    """A worker process: a fresh interpreter started by command line (not multiprocessing's spawn,
+    which runs the main script again in each child: a script that calls `run_batch` without an
+    ``if __name__ == "__main__"`` guard would start the batch again there), with the parent's
+    import path, talking over a socket pair."""
+    from multiprocessing.connection import Connection
+
+    parent, child = socket.socketpair()
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
+    code = f"from meshreducer._batch_pools import _worker_entry; _worker_entry({child.fileno()})"
+    try:
+        process = subprocess.Popen(
+            [sys.executable, "-c", code],
+            pass_fds=[child.fileno()],
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,  # the library prints nothing; stdout is the front end's
+        )
+    finally:
+        child.close()
+    return _Worker(process, Connection(parent.detach()))
+
+
+def run_on_processes(tasks: list[Task], jobs: int, on_record: Callable[[Task, dict], bool]) -> None:
+    """Run `tasks` on `jobs` worker processes, one task at a time each. `on_record` gets each result
+    as it comes and returns False to stop handing out tasks (those running still finish). A worker
+    that dies fails its task and is replaced."""
+    from multiprocessing.connection import wait
+
+    pending = deque(tasks)
+    workers: list[_Worker] = []
+    stopping = False
+    kernels = logging.getLogger("meshreducer.kernels")
+
+    def hand_out(w: _Worker) -> None:
+        if pending and not stopping:
+            w.task = pending.popleft()
+            w.conn.send(w.task)
+
+    def finish(w: _Worker, record: dict) -> None:
+        nonlocal stopping
+        task, w.task = w.task, None
+        if task is not None and not on_record(task, record):
+            stopping = True
+
+    def receive(w: _Worker) -> bool:
+        """Take what `w` sent; False when it is gone (its socket closed)."""
+        try:
+            while w.conn.poll():
+                kind, *payload = w.conn.recv()
+                if kind == "log":
+                    level, msg, args = payload
+                    kernels.log(level, msg, *(args or ()))
+                elif kind == "result":
+                    finish(w, payload[0])
+                    hand_out(w)
+            return True
+        except (EOFError, OSError):
+            return False
+
+    clean = False
+    try:
+        for _ in range(min(jobs, len(pending))):
+            w = _start_worker()
+            workers.append(w)
+            hand_out(w)
+        while any(w.task is not None for w in workers):
+            busy = [w for w in workers if w.task is not None]
+            ready = wait([w.conn for w in busy])  # a message, or the end of a worker that died
+            for w in busy:
+                if w.conn not in ready or receive(w):
+                    continue
+                code = w.process.wait()
+                workers.remove(w)
+                w.conn.close()
+                if w.task is not None:
+                    finish(w, _crash_record(w.task, _exit_reason(code)))
+                if pending and not stopping:
+                    replacement = _start_worker()
+                    workers.append(replacement)
+                    hand_out(replacement)
+        clean = True
+    finally:
+        for w in workers:
+            with contextlib.suppress(OSError, ValueError):
+                w.conn.send(None)
+        for w in workers:
+            if not clean:  # interrupted: nothing is waited for
+                w.process.kill()
+            try:
+                w.process.wait(10)
+            except subprocess.TimeoutExpired:
+                w.process.kill()
+                w.process.wait()
+            with contextlib.suppress(OSError):
+                w.conn.close()
+
+
+def run_on_dask(
+    tasks: list[Task], jobs: int, scheduler: str | None, on_record: Callable[[Task, dict], bool]
+) -> None:
+    """The same tasks on Dask distributed: a LocalCluster of `jobs` single-threaded worker processes
+    on 127.0.0.1, or the scheduler at `scheduler`."""
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise BatchUsageError(
+            "--backend dask needs Dask distributed: pip install 'meshreducer[dask]'"
+        ) from None
+    with contextlib.ExitStack() as stack:
+        if scheduler:
+            try:
+                client = stack.enter_context(Client(scheduler, timeout="20s"))
+            except OSError as e:
+                raise BatchUsageError(f"cannot reach the Dask scheduler at {scheduler}: {e}") from None
+        else:
+            import dask
+
+            # The cluster is ours and short-lived: without the statistical profiler, which samples every
+            # worker thread's stack every 10 ms (the simplifier, much of it Python, ran 1.6x slower),
+            # nor the memory trimming that fixes glibc's mmap threshold (each large temporary mapped
+            # and unmapped anew).
+            stack.enter_context(
+                dask.config.set(
+                    {
+                        "distributed.worker.profile.enabled": False,
+                        "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+                    }
+                )
+            )
+            cluster = stack.enter_context(
+                LocalCluster(
+                    n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
+                    dashboard_address=None, silence_logs=logging.ERROR,
+                )
+            )  # fmt: skip
+            client = stack.enter_context(Client(cluster))
+        pending = deque(enumerate(tasks))
+        running: dict[Any, Task] = {}
+        done = as_completed()
+        stop = False
+
+        def hand_out() -> None:
+            # as many as the cluster has threads now (a scheduler's cluster may grow), at least `jobs`
+            room = max(jobs, sum(client.nthreads().values()))
+            while pending and not stop and len(running) < room:
+                i, t = pending.popleft()
+                future = client.submit(run_task, t, pure=False, key=f"meshreducer-batch-{i}-{t.model_id}")
+                running[future] = t
+                done.add(future)
+
+        hand_out()
+        for future in done:
+            task = running.pop(future)
+            if future.cancelled():
+                continue
+            try:
+                record = future.result()
+            except Exception as e:  # KilledWorker: the worker died on this task (each retry too)
+                record = _crash_record(task, _dask_failure(e))
+            if not stop and not on_record(task, record):
+                stop = True
+                client.cancel(list(running))
+            hand_out()
+
+
+def _dask_failure(e: BaseException) -> str:
+    """How a task ended that returned no record, for its line."""
+    try:
+        from distributed import KilledWorker
+    except ImportError:  # pragma: no cover - only reached with Dask
+        KilledWorker = ()
+    if isinstance(e, KilledWorker):
+        tries = getattr(e, "allowed_failures", None)
+        tries = f" on each of {tries + 1} tries" if isinstance(tries, int) else ""
+        return f"died (a Dask worker{tries})"
+    return f"failed ({type(e).__name__}: {e})"
