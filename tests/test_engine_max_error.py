@@ -70,3 +70,23 @@ def test_shortest_edge_max_error_holds_as_measured(model):
     out, _ = simplify_with_info(model, max_error=0.01, method="shortest-edge", poses=None)
     assert surface_distance(model.mesh, out.mesh)["hausdorff_rel"] <= 0.01
     assert out.mesh.triangle_count < model.mesh.triangle_count  # it did reduce
+
+
+@pytest.mark.corpus
+def test_the_cli_summary_quotes_the_measured_distance(corpus, tmp_path):
+    import re
+
+    from click.testing import CliRunner
+
+    import meshreducer
+    from meshreducer.cli import main
+
+    src = corpus / MODELS["goblin"]
+    out = tmp_path / "lod.smd"
+    result = CliRunner().invoke(main, ["reduce", str(src), "-o", str(out), "--max-error", "0.02"])
+    assert result.exit_code == 0, result.output
+    quoted = re.search(r"error ([\d.]+)% of the diagonal \(measured Hausdorff\)", result.stdout)
+    assert quoted, result.stdout
+    measured = surface_distance(meshreducer.load(src).mesh, meshreducer.load(out).mesh)["hausdorff_rel"]
+    assert float(quoted.group(1)) / 100 <= 0.02
+    assert float(quoted.group(1)) / 100 == pytest.approx(measured, abs=0.0015)

@@ -117,3 +117,27 @@ def test_a_material_patch_inside_a_surface_keeps_a_triangle():
     assert np.count_nonzero(out.mesh.material_ids == 1) >= 1, info["reason"]
     dropped, _ = simplify_with_info(model, triangles=2, allow_drop_parts=True)
     assert dropped.mesh.triangle_count <= out.mesh.triangle_count
+
+
+def test_the_cli_keeps_the_parts_unless_told_and_says_how(tmp_path):
+    import subprocess
+    import sys
+
+    from meshreducer.io import load, save
+
+    src = tmp_path / "spheres.obj"
+    save(separate_spheres(5), src)
+
+    def reduce(*extra: str) -> tuple[subprocess.CompletedProcess, Mesh]:
+        out = tmp_path / f"out{len(extra)}.obj"
+        args = ["reduce", str(src), "-o", str(out), "--triangles", "8", *extra]
+        done = subprocess.run([sys.executable, "-m", "meshreducer", *args], capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+        return done, load(out).mesh
+
+    kept, kept_mesh = reduce()
+    assert kept_mesh.triangle_count == 20
+    assert "--allow-drop-parts" in kept.stderr  # the warning names the flag that lets them go
+    dropped, dropped_mesh = reduce("--allow-drop-parts")
+    assert abs(dropped_mesh.triangle_count - 8) <= 2, dropped.stderr
+    assert len(parts_of(dropped_mesh)) < len(parts_of(kept_mesh)) == 5

@@ -227,6 +227,11 @@ def _embedded_animation_files(model: Model, src: str, dst: str) -> list[tuple[An
     show_default=True,
     help="Where a collapse puts its vertex (quadric): where the error is least, or on one of the input's.",
 )
+@click.option(
+    "--allow-drop-parts",
+    is_flag=True,
+    help="Let small separate parts and materials vanish; by default each keeps its simplest closed shape.",
+)
 @click.option("--measure", is_flag=True, help="Also measure the real Hausdorff distance (Metro's method).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar and no summary line.")
 @force_option
@@ -242,6 +247,7 @@ def reduce(
     seed: int,
     poses: str,
     placement: str,
+    allow_drop_parts: bool,
     measure: bool,
     quiet: bool,
     force: bool,
@@ -274,6 +280,7 @@ def reduce(
         seed=seed,
         poses="auto" if poses == "auto" else None,
         progress=bar.stage("reducing"),
+        allow_drop_parts=allow_drop_parts,
         **({"placement": placement} if method == "quadric" else {}),
     )
     bar(1.0)
@@ -291,7 +298,8 @@ def reduce(
         d = surface_distance(model.mesh, reduced.mesh, samples=100_000, seed=seed)
         error = f", Hausdorff {percent(d['hausdorff_rel'])} / RMS {percent(d['rms_rel'])} of the diagonal"
     elif "error" in facts:
-        error = f", error {percent(facts['error'])} of the diagonal ({method} estimate)"
+        how = "measured Hausdorff" if facts.get("error_is") == "hausdorff" else f"{method} estimate"
+        error = f", error {percent(facts['error'])} of the diagonal ({how})"
     if facts.get("poses"):
         error += f", {len(facts['poses'])} poses weighed"
     click.echo(

@@ -60,11 +60,15 @@ def simplify_with_info(
     """Like `simplify`, and also the method's info dict, for summaries (the CLI's "before -> after" line).
 
     Keys for every method: ``reason`` ("target reached", "max error reached" or "no collapse possible:
-    <why>"), ``triangles_in``, ``triangles``, ``target``, ``method``, ``seconds`` and ``error``: the
-    method's own error estimate relative to the bounding-box diagonal (quadric: the largest RMS distance
-    to the planes of a collapse; shortest-edge: the longest edge collapsed). Method options (`**method_options`):
-    quadric takes uv_weight, normal_weight, border_weight, seam_weight, normalize_cost, strategy
-    ("passes" or "heap") and relax_seams; shortest-edge takes samples. Quadric also gives ``relaxed``:
+    <why>"), ``triangles_in``, ``triangles``, ``target``, ``method``, ``seconds`` and ``error``,
+    relative to the bounding-box diagonal: with `max_error`, the Hausdorff distance measured after the
+    fact (`metrics.surface_distance`, which the result is held to; ``error_is`` is then "hausdorff"),
+    else the method's own estimate (quadric: the largest RMS distance to the planes of a collapse;
+    shortest-edge: the longest edge collapsed). Method options (`**method_options`): both methods take
+    allow_drop_parts (let separate parts and materials vanish; by default each keeps its simplest
+    closed shape); quadric takes uv_weight, normal_weight, border_weight, seam_weight, normalize_cost,
+    strategy ("passes" or "heap"), relax_seams and placement ("optimal" or "vertex"); shortest-edge
+    takes samples. Quadric also gives ``relaxed``:
     (level, triangles) for each time it loosened the seam rules to reach the target (1: seam ends and
     crossings move; 2: vertices leave seams and cross uv islands; 3: material borders move too), and
     ``source_triangles``: for each output triangle, the input triangle it descends from; and ``poses``:

@@ -181,11 +181,12 @@ def why_stuck(st: np.ndarray, error_limited: bool, parts: int) -> str:
     if parts > 1 and st[State.LIVE] <= 4 * parts:
         return (
             f"no collapse possible: the model is {parts} separate parts and each keeps the few triangles"
-            " that its shape needs (a closed part at least 4)"
+            " that its shape needs (a closed part at least 4; allow_drop_parts, or --allow-drop-parts, lets"
+            " the smallest go)"
         )
     blocked = {
-        "it would remove the last triangles of a separate part or of a material (allow_drop_parts=True"
-        " lets them go)": st[State.REJ_PART],
+        "it would remove the last triangles of a separate part or of a material (allow_drop_parts, or"
+        " --allow-drop-parts, lets them go)": st[State.REJ_PART],
         f"an end has more than {MAX_CORNERS} triangles": st[State.REJ_VALENCE],
         "it would flip a triangle": st[State.REJ_FLIP],
         "the link condition forbids it (the mesh would pinch or close up)": st[State.REJ_LINK],

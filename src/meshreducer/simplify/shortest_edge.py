@@ -489,7 +489,7 @@ def _simplify(mesh, target_triangles, max_error_abs, seed, samples, progress, ca
     elif status == KEPT_PARTS:
         reason = (
             "no collapse possible: the triangles left are the last of their separate parts or materials"
-            " (allow_drop_parts=True lets them go)"
+            " (allow_drop_parts, or --allow-drop-parts, lets them go)"
         )
     else:
         assert status == TOO_FAR

@@ -154,7 +154,9 @@ def classify_vertices(tri_pos, tri_wedge, vfirst, count, adj, vertex_count):
     s_behind = np.empty(maxdeg, dtype=np.int64)
     s_ahead = np.empty(maxdeg, dtype=np.int64)
     for v in range(vertex_count):
-        d = 0
+        # counters start as int64, not as the constant 0: numba would otherwise compile the helpers they
+        # are passed to twice, once for a literal 0 (1-2 s of a first run)
+        d = np.int64(0)
         for i in range(vfirst[v], vfirst[v] + count[v]):
             c = adj[i]
             k = c % 3
@@ -176,7 +178,7 @@ def classify_vertices(tri_pos, tri_wedge, vfirst, count, adj, vertex_count):
         bad = False
         borders = 0
         seams = 0
-        links = 0
+        links = np.int64(0)
         for i in range(d):
             u = nx[i]  # edge v -> u, forward in triangle i
             w = ny[i]  # edge w -> v, backward in triangle i
