@@ -23,14 +23,15 @@ issue's list; mo-welded, which tears uv seams apart, is shown for reference): th
 and Hausdorff <= 1.0x.
 
 Speed (unless --skip-speed): pose-aware against bind-only reduce of the goblin with its 800 frames
-(goal <= 3x), and a pose-aware reduce of a 151k-triangle skinned mesh (the goblin subdivided three times,
-weights blended; goal <= 5 s).
+(in-process, warm, alternating, median of 9; goal <= 3x), and pose-aware reduces of a 100,000- and a
+151,232-triangle skinned goblin made by tools/make_skinned_mesh.py (goal <= 5 s).
 """
 
 from __future__ import annotations
 
 import argparse
 import ctypes
+import os
 import shutil
 import subprocess
 import sys
@@ -41,7 +42,7 @@ from pathlib import Path
 import numpy as np
 from _common import SHARED
 
-CORPUS = SHARED / "corpus"
+CORPUS = Path(os.environ.get("MESHREDUCER_CORPUS", SHARED / "corpus"))  # as tests/conftest.py
 
 RATIOS = (0.5, 0.25, 0.1)
 # the issue's goal is against these; mo-welded (which tears uv seams) is printed for reference only
@@ -196,69 +197,41 @@ def quality(frames: int, samples: int, only: set[str] | None) -> None:
             )
 
 
-def subdivided(model, times: int):
-    """The model with every triangle split in four `times` times; links of a new vertex are its edge's two
-    ends' blended (the 4 largest kept)."""
-    from meshreducer.model import Mesh
+def speed(runs: int = 9) -> None:
+    import statistics
 
-    mesh = model.mesh
-    bones = len(model.skeleton)
-    pos, nrm, uv, tri = mesh.positions, mesh.normals, mesh.uvs, mesh.triangles
-    dense = np.zeros((len(pos), bones))
-    np.add.at(
-        dense,
-        (np.repeat(np.arange(len(pos)), mesh.influences), mesh.bone_ids.ravel()),
-        mesh.bone_weights.ravel(),
-    )
-    mats = mesh.material_ids
-    for _ in range(times):
-        edges = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1)
-        unique, inverse = np.unique(edges, axis=0, return_inverse=True)
-        mid = len(pos) + inverse.reshape(3, -1).T  # (M, 3): midpoints of edges 01, 12, 20
-        a, b = unique[:, 0], unique[:, 1]
-        pos = np.concatenate([pos, (pos[a] + pos[b]) / 2])
-        n = nrm[a] + nrm[b]
-        nrm = np.concatenate([nrm, n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)])
-        uv = np.concatenate([uv, (uv[a] + uv[b]) / 2])
-        dense = np.concatenate([dense, (dense[a] + dense[b]) / 2])
-        t0, t1, t2 = tri.T
-        m01, m12, m20 = mid.T
-        tri = np.concatenate(
-            [np.stack(x, 1) for x in ((t0, m01, m20), (m01, t1, m12), (m20, m12, t2), (m01, m12, m20))]
-        )
-        mats = np.tile(mats, 4)
-    ids = np.argsort(-dense, axis=1)[:, :4]
-    w = np.take_along_axis(dense, ids, axis=1)
-    w /= w.sum(axis=1, keepdims=True)
-    return model.with_mesh(Mesh(pos, nrm, uv, tri, mats, np.where(w > 0, ids, 0), w))
-
-
-def speed() -> None:
     import meshreducer
     from meshreducer import simplify
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    from make_skinned_mesh import dense_goblin, subdivided
 
     goblin = CORPUS / "source-goblin"
     model = meshreducer.load(goblin / "Goblin_Reference.smd", animations=[goblin / "Goblin_Anim.smd"])
     simplify(model, ratio=0.5)  # warm-up: kernels compiled or loaded
-    times = {}
-    for label, poses in (("bind-only", None), ("pose-aware", "auto")):
-        best = np.inf
-        for _ in range(5):
+    simplify(model, ratio=0.5, poses=None)
+    times: dict[str, list[float]] = {"bind-only": [], "pose-aware": []}
+    for _ in range(runs):  # alternating, so both see the same machine load
+        for label, poses in (("bind-only", None), ("pose-aware", "auto")):
             start = time.perf_counter()
             simplify(model, ratio=0.25, poses=poses)
-            best = min(best, time.perf_counter() - start)
-        times[label] = best
+            times[label].append(time.perf_counter() - start)
+    bind, aware = (statistics.median(times[k]) for k in ("bind-only", "pose-aware"))
     print(
-        f"goblin to 25%, 800-frame animation: bind-only {times['bind-only']:.3f} s, pose-aware "
-        f"{times['pose-aware']:.3f} s: {times['pose-aware'] / times['bind-only']:.2f}x (goal <= 3x)"
+        f"goblin to 25%, 800-frame animation, median of {runs} alternating: bind-only {bind:.4f} s, "
+        f"pose-aware {aware:.4f} s: {aware / bind:.2f}x (goal <= 3x)"
     )
-    big = subdivided(model, 3)
-    start = time.perf_counter()
-    simplify(big, ratio=0.1)
-    seconds = time.perf_counter() - start
-    print(
-        f"{big.mesh.triangle_count:,}-triangle skinned goblin to 10%, pose-aware: {seconds:.2f} s (goal <= 5 s)"
-    )
+    for big in (dense_goblin(model, 100_000), subdivided(model, 3)):
+        simplify(big, ratio=0.5, poses=None)  # warm-up: the large-mesh kernels (two spans, ...)
+        seconds = []
+        for _ in range(3):
+            start = time.perf_counter()
+            simplify(big, ratio=0.1)
+            seconds.append(time.perf_counter() - start)
+        print(
+            f"{big.mesh.triangle_count:,}-triangle skinned goblin (tools/make_skinned_mesh.py) to 10%, "
+            f"pose-aware, median of 3: {statistics.median(seconds):.2f} s (goal <= 5 s)"
+        )
 
 
 def main() -> None:

@@ -176,3 +176,13 @@ def test_lod_command_on_a_static_obj(corpus, tmp_path):
     assert facts["measured"] == "bind pose" and len(facts["levels"]) == 3
     assert (tmp_path / "bunny_lod2.obj").is_file()
     assert "bunny_lod2.obj" in stdout
+
+
+def test_chain_figures_are_the_posed_distance_of_each_level():
+    from meshreducer.metrics import posed_distance
+
+    model = bending_cylinder()
+    chain = lod_chain(model, levels=2, samples=4_000, frames=3)
+    for lod in chain[1:]:  # measured against LOD0's posed surfaces made once for the chain
+        alone = posed_distance(model, lod.model, frames=3, samples=4_000)
+        assert lod.hausdorff == alone["hausdorff"] and lod.rms == alone["rms"]

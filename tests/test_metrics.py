@@ -146,3 +146,30 @@ def test_agrees_with_meshlab_on_the_bunny(corpus):
     assert ours["b_to_a"]["mean"] == pytest.approx(theirs[1]["mean"], rel=0.05)
     assert ours["rms"] == pytest.approx(max(t["RMS"] for t in theirs), rel=0.05)
     assert ours["hausdorff"] == pytest.approx(max(t["max"] for t in theirs), rel=0.05)
+
+
+def test_a_posed_reference_gives_what_posed_distance_gives():
+    from meshreducer.metrics import PosedReference, posed_distance
+    from meshreducer.simplify.api import simplify
+    from test_pose_aware import bending_cylinder
+
+    model = bending_cylinder(rings=21)
+    lods = [simplify(model, ratio=r) for r in (0.5, 0.2)]
+    reference = PosedReference(model, frames=3, samples=3_000, seed=5)
+    for lod in lods + lods:  # the second round reuses the kept sides of the reference
+        shared = reference.distance(lod)
+        alone = posed_distance(model, lod, frames=3, samples=3_000, seed=5)
+        assert shared["frames"] == alone["frames"]
+        assert shared["hausdorff"] == alone["hausdorff"] and shared["rms"] == alone["rms"]
+        assert shared["hausdorff"] > 0
+    assert len(reference._kept) == len(reference.jobs) == 2  # the bend has 2 frames: 3 asked give both
+    # nothing kept past the budget, the same figures
+    tight = PosedReference(model, frames=3, samples=3_000, seed=5, byte_budget=0)
+    assert (
+        tight.distance(lods[1])["frames"]
+        == posed_distance(model, lods[1], frames=3, samples=3_000, seed=5)["frames"]
+    )
+    assert tight._kept == {}
+    # without animations: the bind pose, as surface_distance measures it
+    bind = PosedReference(model, (), samples=3_000).distance(lods[1])
+    assert bind["hausdorff"] == surface_distance(model.mesh, lods[1].mesh, samples=3_000)["hausdorff"]

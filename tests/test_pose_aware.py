@@ -115,3 +115,73 @@ def test_posed_distance_of_a_model_with_itself_is_zero_and_frames_are_counted():
     assert posed_distance(model, model, frames=5, samples=500)["frames"][-1]["frame"] == 1.0
     with pytest.raises(ValueError, match="skinned"):
         posed_distance(model, Model(model.mesh.copy()), samples=500)
+
+
+def _pose_quadrics_by_numpy(pos, tri_pos, ids, weights, matrices, q):
+    """The mean of the bind pose's and each pose's quadric, each pose's turned into bind space as
+    Hᵀ K H with plain 4x4 products: the reference the kernel is checked against."""
+    from meshreducer.simplify.quadrics import fill_face_quadrics
+
+    cells = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2), (0, 3), (1, 3), (2, 3), (3, 3))
+    w = weights / weights.sum(axis=1, keepdims=True)
+    alive = np.ones(len(tri_pos) // 3, dtype=np.int8)
+    total = q.copy()
+    for m in matrices:
+        h = np.einsum("vk,vkij->vij", w, m[ids])
+        posed = np.einsum("vij,vj->vi", h, np.c_[pos, np.ones(len(pos))])[:, :3]
+        k_q = np.zeros_like(q)
+        fill_face_quadrics(np.ascontiguousarray(posed), tri_pos, alive, k_q)
+        k = np.zeros((len(pos), 4, 4))
+        for c, (r, s) in enumerate(cells):
+            k[:, r, s] = k[:, s, r] = k_q[:, c]
+        turned = np.swapaxes(h, 1, 2) @ k @ h
+        for c, (r, s) in enumerate(cells):
+            total[:, c] += turned[:, r, s]
+        total[:, -1] += k_q[:, -1]
+    return total / (len(matrices) + 1)
+
+
+def test_pose_quadrics_kernel_matches_the_matrix_products():
+    from meshreducer.simplify.pose_quadrics import add_pose_quadrics
+    from meshreducer.simplify.quadrics import QN, fill_face_quadrics
+
+    model = bending_cylinder(rings=9)
+    mesh = model.mesh
+    rng = np.random.default_rng(3)
+    # three poses of random rotations and shifts, and weights off the tube's own (every vertex on both)
+    matrices = np.tile(np.eye(4), (3, 2, 1, 1))
+    for m in matrices.reshape(-1, 4, 4):
+        angles = rng.uniform(-1.0, 1.0, 3)
+        m[:3, :3] = np.linalg.qr(np.eye(3) + np.diag(angles) @ rng.normal(size=(3, 3)))[0]
+        m[:3, 3] = rng.normal(size=3)
+    ids = mesh.bone_ids.astype(np.int64)
+    weights = rng.uniform(0.1, 1.0, ids.shape)
+    tri_pos = np.ascontiguousarray(mesh.triangles.ravel(), dtype=np.int32)
+    alive = np.ones(mesh.triangle_count, dtype=np.int8)
+    q = np.zeros((mesh.vertex_count, QN))
+    fill_face_quadrics(mesh.positions, tri_pos, alive, q)
+    expected = _pose_quadrics_by_numpy(mesh.positions, tri_pos, ids, weights, matrices, q)
+    add_pose_quadrics(mesh.positions, tri_pos, alive, (ids, weights), matrices, q)
+    np.testing.assert_allclose(q, expected, rtol=1e-9, atol=1e-12 * np.abs(expected).max())
+
+
+def test_long_animations_are_searched_at_spaced_frames_and_poses_keep_their_order():
+    from meshreducer.anim import pose_model
+    from meshreducer.simplify import poses
+
+    model = bending_cylinder(rings=9)
+    # a slow 1000-frame swing and a 5-frame one: more frames than the search looks at
+    angle = np.linspace(0.0, math.pi / 2, 1000)
+    rotations = np.zeros((1000, 2, 3))
+    rotations[:, 1, 2] = np.sin(3 * angle) * angle
+    slow = Animation("slow", BONES, [-1, 0], np.tile([[0.0, 0, 0], [1, 0, 0]], (1000, 1, 1)), rotations)
+    model.add_animations([slow])
+    frames = poses.candidate_frames(slow, poses._CANDIDATES)
+    assert len(frames) <= poses._CANDIDATES and frames[0] == 0 and frames[-1] == 999
+    picked = auto_poses(model)
+    assert 1 < len(picked) <= poses.AUTO_POSES
+    assert {a.name for a, _ in picked} <= {"bend", "slow"}
+    # the matrices of a mixed list, evaluated per animation, come back in the list's order
+    mixed = [(model.animation("slow"), 500.0), (model.animation("bend"), 1.0), (model.animation("slow"), 3.5)]
+    one_by_one = np.stack([pose_model(model, a, frame=f) for a, f in mixed])
+    np.testing.assert_allclose(poses.pose_matrices(model, mixed), one_by_one, atol=1e-12)

@@ -378,12 +378,10 @@ def _write_qc(chain: list, files: dict[int, Path], source: Path, path: Path) -> 
     """The set's QC fragment, as `lod.write_set` writes it: `$lod` blocks replacing the reference (LOD0's
     file when the set holds one, else the model's) and `$shadowlod` with the coarsest level."""
     from .io._atomic import atomic_write
-    from .lod import qc_fragment
+    from .lod import chain_qc
 
-    reference = files[0].name if 0 in files else source.name
-    blocks = [(lod.threshold, files[lod.level].name) for lod in chain[1:]]
     with atomic_write(path, "w", encoding="utf-8") as f:
-        f.write(qc_fragment(reference, blocks, shadow=files[chain[-1].level].name))
+        f.write(chain_qc(chain, files, files[0].name if 0 in files else source.name))
 
 
 def _finite_or_none(x) -> float | None:

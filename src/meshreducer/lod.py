@@ -23,7 +23,7 @@ import math
 import os
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -128,7 +128,7 @@ def lod_chain(
     10.2% posed Hausdorff at 25 and 10% against 7.7% and 9.8% from LOD0). `poses` as `simplify` takes
     them. Setting `cancel` raises `Cancelled`.
     """
-    from .metrics import posed_distance, surface_distance
+    from .metrics import PosedReference
     from .simplify.api import simplify_with_info
 
     if ratios is not None and levels is not None:
@@ -155,11 +155,11 @@ def lod_chain(
     diagonal = mesh.diagonal()
     animated = bool(model.animations) and model.skeleton is not None and mesh.bone_ids is not None
 
+    # LOD0's posed surfaces (skinned, in a hierarchy, sampled) once for the chain, not once per level
+    reference = PosedReference(model, None if animated else (), frames=frames, samples=samples)
+
     def measure(lod_model: Model, report: Callable[[float], None]) -> tuple[float, float]:
-        if animated:
-            d = posed_distance(model, lod_model, frames=frames, samples=samples, progress=report)
-        else:
-            d = surface_distance(mesh, lod_model.mesh, samples=samples)
+        d = reference.distance(lod_model, progress=report)
         return d["hausdorff"], d["rms"]
 
     chain = [Lod(0, model, 1.0, 0.0, 0.0, diagonal, 0.0, 1.0)]
@@ -242,6 +242,13 @@ def qc_fragment(reference: str, files: Sequence[tuple[float, str]], shadow: str 
     if shadow is not None:
         lines += ["$shadowlod", "{", f'    replacemodel "{reference}" "{shadow}"', "}"]
     return "\n".join(lines) + "\n"
+
+
+def chain_qc(chain: Sequence[Lod], files: Mapping[int, Path], reference: str) -> str:
+    """The QC fragment of a chain whose levels were written to `files` (level -> path): a `$lod` block
+    per level below LOD0, replacing `reference`, and `$shadowlod` with the coarsest level."""
+    blocks = [(lod.threshold, files[lod.level].name) for lod in chain[1:]]
+    return qc_fragment(reference, blocks, shadow=files[chain[-1].level].name)
 
 
 # ---------------------------------------------------------------- saving a set
@@ -382,10 +389,8 @@ def write_set(lods: LodSet, where: SetFiles) -> list[Path]:
         f.write("\n")
     written.append(where.json)
     if where.qc is not None and len(lods.chain) > 1:
-        reference = Path(where.reference).name
-        blocks = [(lod.threshold, where.files[lod.level].name) for lod in lods.chain[1:]]
         with atomic_write(where.qc, "w", encoding="utf-8") as f:
-            f.write(qc_fragment(reference, blocks, shadow=where.files[lods.chain[-1].level].name))
+            f.write(chain_qc(lods.chain, where.files, Path(where.reference).name))
         written.append(where.qc)
     log.info("LOD set written to %s: %s", out, ", ".join(p.name for p in written))
     return written

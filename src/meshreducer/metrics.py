@@ -300,6 +300,58 @@ def sample_surface(mesh: Mesh, count: int, rng: np.random.Generator) -> np.ndarr
     return (1 - r1)[:, None] * a + (r1 * (1 - r2))[:, None] * b + (r1 * r2)[:, None] * c
 
 
+class _Side:
+    """What one surface brings to a distance whatever the other is: its hierarchy, its area samples and
+    the vertices measured for the maximum. Built in the order `surface_distance` draws its random
+    numbers, so a side kept for reuse gives the same figures as one built anew."""
+
+    def __init__(self, mesh: Mesh, samples: int, rng: np.random.Generator, vertices: bool):
+        self.mesh = mesh
+        self.surface = _Surface(mesh)
+        self.points = sample_surface(mesh, samples, rng)
+        used = _used_vertices(mesh)
+        corners = mesh.positions[used]
+        self.diagonal = float(np.linalg.norm(corners.max(axis=0) - corners.min(axis=0))) if len(used) else 0.0
+        self.corners = None
+        if vertices and mesh.triangle_count:
+            if len(used) > samples:  # the maximum needs the corners, not all of a dense mesh's vertices
+                corners = mesh.positions[rng.choice(used, samples, replace=False)]
+            self.corners = corners
+
+    def nbytes(self) -> int:
+        s = self.surface
+        arrays = (s.corners, s.tri_lo, s.tri_hi, s.lo, s.hi, self.points, self.mesh.positions)
+        return sum(x.nbytes for x in arrays) + (0 if self.corners is None else self.corners.nbytes)
+
+    def towards(self, other: _Side) -> dict:
+        """One direction: from this side's samples (and vertices, for the maximum) to `other`'s surface."""
+        d = other.surface.distances(self.points)
+        worst = float(d.max()) if len(d) else 0.0
+        if self.corners is not None:
+            worst = max(worst, float(other.surface.distances(self.corners).max()))
+        return {
+            "max": worst,
+            "mean": float(d.mean()) if len(d) else 0.0,
+            "rms": float(np.sqrt(np.mean(d * d))) if len(d) else 0.0,
+        }
+
+
+def _between(a: _Side, b: _Side, samples: int) -> dict:
+    one_sided = {"a_to_b": a.towards(b), "b_to_a": b.towards(a)}
+    scale = 1.0 / a.diagonal if a.diagonal > 0 else math.nan
+    result: dict = {
+        "hausdorff": max(one_sided["a_to_b"]["max"], one_sided["b_to_a"]["max"]),
+        "mean": max(one_sided["a_to_b"]["mean"], one_sided["b_to_a"]["mean"]),
+        "rms": max(one_sided["a_to_b"]["rms"], one_sided["b_to_a"]["rms"]),
+    }
+    for key in ("hausdorff", "mean", "rms"):
+        result[key + "_rel"] = result[key] * scale
+    result.update(one_sided)
+    result["diagonal"] = a.diagonal
+    result["samples"] = samples
+    return result
+
+
 def surface_distance(
     a: Mesh, b: Mesh, *, samples: int = 200_000, seed: int = 0, vertices: bool = True
 ) -> dict:
@@ -313,36 +365,138 @@ def surface_distance(
     ``diagonal`` and ``samples``.
     """
     rng = np.random.default_rng(seed)
-    surfaces = {id(a): _Surface(a), id(b): _Surface(b)}
-    one_sided = {}
-    for name, src, dst in (("a_to_b", a, b), ("b_to_a", b, a)):
-        pts = sample_surface(src, samples, rng)
-        d = surfaces[id(dst)].distances(pts)
-        worst = float(d.max()) if len(d) else 0.0
-        if vertices and src.triangle_count:
-            used = _used_vertices(src)
-            if len(used) > samples:  # the maximum needs the corners, not all of a dense mesh's vertices
-                used = rng.choice(used, samples, replace=False)
-            worst = max(worst, float(surfaces[id(dst)].distances(src.positions[used]).max()))
-        one_sided[name] = {
-            "max": worst,
-            "mean": float(d.mean()) if len(d) else 0.0,
-            "rms": float(np.sqrt(np.mean(d * d))) if len(d) else 0.0,
+    side_a = _Side(a, samples, rng, vertices)
+    return _between(side_a, _Side(b, samples, rng, vertices), samples)
+
+
+# LOD0's posed surfaces a PosedReference keeps for the next model measured against it; past this, a
+# frame's is built anew each time (a 150k-triangle LOD0 takes about 27 MB a frame)
+REFERENCE_BYTES = 512 * 2**20
+
+
+class PosedReference:
+    """Model A skinned at the frames `posed_distance` measures, prepared once for many models B (the
+    levels of a LOD chain): per frame, A's posed surface hierarchy, area samples and vertices. The
+    figures are those `posed_distance(a, b, ...)` gives with the same arguments (the random draws for
+    A come first in each frame, so they are the same whatever B is).
+
+    Without animations (`animations=()`) or for an unskinned A, the one "frame" is the bind pose, as
+    `surface_distance(a.mesh, b.mesh)` measures it.
+    """
+
+    def __init__(
+        self,
+        a: Model,
+        animations: Sequence[Animation | str | int] | None = None,
+        *,
+        frames: str | int | Sequence[float] = 16,
+        samples: int = 50_000,
+        seed: int = 0,
+        byte_budget: int = REFERENCE_BYTES,
+    ):
+        self.a = a
+        self.samples = samples
+        self.seed = seed
+        self.budget = byte_budget
+        self.posed = animations is None or len(animations) > 0
+        if self.posed:
+            if a.skeleton is None or a.mesh.bone_ids is None:
+                raise ValueError("posed distance needs two skinned models (skeletons and bone links)")
+            chosen = [
+                a.animation(x) for x in (range(len(a.animations)) if animations is None else animations)
+            ]
+            if not chosen:
+                raise ValueError("posed distance needs an animation; the model has none")
+            self.jobs = [
+                (animation, float(f)) for animation in chosen for f in _frame_numbers(animation, frames)
+            ]
+        else:
+            self.jobs = [(None, 0.0)]
+        self.diagonal = a.mesh.diagonal()
+        self._kept: dict[int, tuple[_Side, dict]] = {}
+        self._bytes = 0
+
+    def _side(self, i: int) -> tuple[_Side, np.random.Generator]:
+        """Frame i's side of A and the random generator in the state it left (B's draws follow)."""
+        from .anim import skin_model
+
+        kept = self._kept.get(i)
+        if kept is not None:
+            side, state = kept
+            rng = np.random.default_rng()
+            rng.bit_generator.state = state
+            return side, rng
+        rng = np.random.default_rng(self.seed + i)
+        animation, f = self.jobs[i]
+        mesh = self.a.mesh
+        if animation is not None:
+            positions, _ = skin_model(self.a, animation, frame=f)
+            mesh = replace(mesh, positions=positions)
+        side = _Side(mesh, self.samples, rng, True)
+        if self._bytes + side.nbytes() <= self.budget:
+            self._kept[i] = (side, rng.bit_generator.state)
+            self._bytes += side.nbytes()
+        return side, rng
+
+    def distance(self, b: Model, progress: Callable[[float], None] | None = None) -> dict:
+        """`posed_distance(a, b)` with this reference's animations, frames, samples and seed."""
+        from .anim import skin_model
+        from .model import attach_animation
+
+        if not self.posed:
+            side_a, rng = self._side(0)
+            return _between(side_a, _Side(b.mesh, self.samples, rng, True), self.samples)
+        if b.skeleton is None or b.mesh.bone_ids is None:
+            raise ValueError("posed distance needs two skinned models (skeletons and bone links)")
+        theirs: dict[int, Animation] = {}
+        for animation, _ in self.jobs:
+            if id(animation) not in theirs:
+                other = next((x for x in b.animations if x.name == animation.name), None)
+                theirs[id(animation)] = (
+                    other if other is not None else attach_animation(animation, b.skeleton)
+                )
+        scale = 1.0 / self.diagonal if self.diagonal > 0 else math.nan
+
+        def frame(i: int) -> dict:
+            animation, f = self.jobs[i]
+            side_a, rng = self._side(i)
+            # the same time in both: B's animation may hold other keys (a tool that resampled it)
+            when = float(np.interp(f, np.arange(animation.frame_count), animation.key_times()))
+            pb, _ = skin_model(b, theirs[id(animation)], when, loop=False)
+            d = _between(side_a, _Side(replace(b.mesh, positions=pb), self.samples, rng, True), self.samples)
+            row = {"animation": animation.name, "frame": f}
+            for key in ("hausdorff", "mean", "rms"):
+                row[key] = d[key]
+                row[key + "_rel"] = d[key] * scale
+            return row
+
+        per_frame = []
+        for i in range(len(self.jobs)):
+            per_frame.append(frame(i))
+            if progress is not None:
+                progress(len(per_frame) / len(self.jobs))
+        result: dict = {
+            "frames": per_frame,
+            "hausdorff": max(r["hausdorff"] for r in per_frame),
+            "mean": float(np.mean([r["mean"] for r in per_frame])),
+            "rms": float(np.sqrt(np.mean([r["rms"] ** 2 for r in per_frame]))),
+            "diagonal": self.diagonal,
+            "samples": self.samples,
         }
-    used_a = a.positions[_used_vertices(a)]
-    diagonal = float(np.linalg.norm(used_a.max(axis=0) - used_a.min(axis=0))) if len(used_a) else 0.0
-    scale = 1.0 / diagonal if diagonal > 0 else math.nan
-    result: dict = {
-        "hausdorff": max(one_sided["a_to_b"]["max"], one_sided["b_to_a"]["max"]),
-        "mean": max(one_sided["a_to_b"]["mean"], one_sided["b_to_a"]["mean"]),
-        "rms": max(one_sided["a_to_b"]["rms"], one_sided["b_to_a"]["rms"]),
-    }
-    for key in ("hausdorff", "mean", "rms"):
-        result[key + "_rel"] = result[key] * scale
-    result.update(one_sided)
-    result["diagonal"] = diagonal
-    result["samples"] = samples
-    return result
+        for key in ("hausdorff", "mean", "rms"):
+            result[key + "_rel"] = result[key] * scale
+        return result
+
+
+def _frame_numbers(animation: Animation, frames: str | int | Sequence[float]) -> np.ndarray:
+    last = animation.frame_count - 1
+    if isinstance(frames, str):
+        if frames != "all":
+            raise ValueError(f"frames must be 'all', a number or a list, not {frames!r}")
+        return np.arange(last + 1, dtype=np.float64)
+    if isinstance(frames, int | np.integer):
+        return np.unique(np.round(np.linspace(0, last, max(int(frames), 1))))
+    return np.asarray(frames, dtype=np.float64)
 
 
 def posed_distance(
@@ -364,56 +518,13 @@ def posed_distance(
     number N (N evenly spaced frames of each animation, the first and last included) or a list of
     frame numbers. Keys: ``frames`` (per frame: animation, frame, hausdorff, mean, rms and their
     ``_rel``), and over all frames ``hausdorff`` (the worst), ``mean``, ``rms`` (the root mean square
-    of the frames' RMS), each with ``_rel`` (divided by A's bind-pose diagonal), ``diagonal``.
+    of the frames' RMS), each with ``_rel`` (divided by A's bind-pose diagonal), ``diagonal``. To
+    measure several models against one A, `PosedReference` prepares A's posed surfaces once.
     """
-    from .anim import skin_model
-    from .model import attach_animation
-
     if a.skeleton is None or b.skeleton is None or a.mesh.bone_ids is None or b.mesh.bone_ids is None:
         raise ValueError("posed distance needs two skinned models (skeletons and bone links)")
-    chosen = [a.animation(x) for x in (range(len(a.animations)) if animations is None else animations)]
-    if not chosen:
-        raise ValueError("posed distance needs an animation; the model has none")
-    jobs = []
-    for animation in chosen:
-        last = animation.frame_count - 1
-        if isinstance(frames, str):
-            if frames != "all":
-                raise ValueError(f"frames must be 'all', a number or a list, not {frames!r}")
-            numbers = np.arange(last + 1, dtype=np.float64)
-        elif isinstance(frames, int | np.integer):
-            numbers = np.unique(np.round(np.linspace(0, last, max(int(frames), 1))))
-        else:
-            numbers = np.asarray(frames, dtype=np.float64)
-        other = next((x for x in b.animations if x.name == animation.name), None)
-        other = other if other is not None else attach_animation(animation, b.skeleton)
-        jobs += [(animation, other, float(f)) for f in numbers]
-    diagonal = a.mesh.diagonal()
-    scale = 1.0 / diagonal if diagonal > 0 else math.nan
-    per_frame = []
-    for i, (animation, other, f) in enumerate(jobs):
-        # the same time in both: B's animation may hold other keys (a tool that resampled it)
-        when = float(np.interp(f, np.arange(animation.frame_count), animation.key_times()))
-        pa, _ = skin_model(a, animation, frame=f)
-        pb, _ = skin_model(b, other, when, loop=False)
-        d = surface_distance(
-            replace(a.mesh, positions=pa), replace(b.mesh, positions=pb), samples=samples, seed=seed + i
-        )
-        row = {"animation": animation.name, "frame": f}
-        for key in ("hausdorff", "mean", "rms"):
-            row[key] = d[key]
-            row[key + "_rel"] = d[key] * scale
-        per_frame.append(row)
-        if progress is not None:
-            progress((i + 1) / len(jobs))
-    result: dict = {
-        "frames": per_frame,
-        "hausdorff": max(r["hausdorff"] for r in per_frame),
-        "mean": float(np.mean([r["mean"] for r in per_frame])),
-        "rms": float(np.sqrt(np.mean([r["rms"] ** 2 for r in per_frame]))),
-        "diagonal": diagonal,
-        "samples": samples,
-    }
-    for key in ("hausdorff", "mean", "rms"):
-        result[key + "_rel"] = result[key] * scale
-    return result
+    if animations is not None and len(animations) == 0:
+        raise ValueError("posed distance needs an animation; none was given")
+    # nothing is kept: each frame's side of A is used once
+    reference = PosedReference(a, animations, frames=frames, samples=samples, seed=seed, byte_budget=0)
+    return reference.distance(b, progress)
