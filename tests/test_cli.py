@@ -225,6 +225,15 @@ def test_demo_makes_the_samples_lods_with_no_file_of_the_user(tmp_path, gl_conte
         meshreducer.skin_model(lod, "creature_walk", frame=20)  # the walk plays on every LOD
     hausdorff = [float(table[f"LOD{i}"][6].rstrip("%")) for i in (1, 2, 3)]  # after "0.31 s"
     assert hausdorff == sorted(hausdorff) and 0 < hausdorff[0] < 1, "errors rise with the level"
+    # measured in the walk's poses, as `meshreducer lod` measures: the set's lods.json says the same
+    facts = json.loads((out / "lods.json").read_text())
+    assert facts["measured"] == "posed" and facts["animations"] == ["creature_walk"]
+    for level, h in zip((1, 2, 3), hausdorff, strict=True):
+        assert f"{100 * facts['levels'][level]['hausdorff_rel']:.3g}" == f"{h:g}"
+    thresholds = [float(table[f"LOD{i}"][8]) for i in (1, 2, 3)]
+    assert thresholds == sorted(thresholds) and thresholds[0] > 0
+    qc = (out / "creature_lod.qc").read_text()
+    assert qc.count("$lod") == 3 and '"creature.smd" "creature_lod3.smd"' in qc and "$shadowlod" in qc
     with Image.open(out / "creature_lods.png") as strip:
         assert strip.size == (4 * 480, 2 * 210)
         lit = np.asarray(strip.convert("L"))[:210].reshape(210, 4, 480).transpose(1, 0, 2)

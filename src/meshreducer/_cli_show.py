@@ -6,7 +6,6 @@ from __future__ import annotations
 import logging
 import os
 import sys
-import time
 from pathlib import Path
 
 import click
@@ -22,7 +21,6 @@ from ._cli_common import (
     percent,
     pick_animation,
     refuse_overwriting,
-    save_model,
 )
 from ._console import CompileClock, Progress
 
@@ -158,71 +156,89 @@ DEMO_RATIOS = (0.5, 0.25, 0.1)
 @click.option("--frame", type=float, default=10.0, show_default=True, help="The pose of the strip.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
 def demo(folder: str, force: bool, frame: float, quiet: bool) -> None:
-    """The main job on the built-in sample: LODs of an animated, textured character, with no file of yours.
+    """The main job on the built-in sample: the LOD set of an animated, textured character, with no
+    file of yours.
 
-    Writes the sample (reference SMD, walk animation SMD, texture) into the folder, makes its LODs at
-    50, 25 and 10% of the triangles, draws them side by side in a pose of the walk (creature_lods.png)
-    and prints a table of triangles, time and surface distance to the original.
+    Writes the sample (reference SMD, walk animation SMD, texture) into the folder and makes its LOD
+    set as `meshreducer lod` does, at 50, 25 and 10% of the triangles, each measured against the
+    original in the poses of the walk (lods.json, and the QC fragment with the $lod thresholds). Then
+    draws them side by side in a pose of the walk (creature_lods.png) and prints a table of triangles,
+    time and error.
     """
     from . import sample
     from .io import load
-    from .metrics import surface_distance
-    from .simplify.api import simplify_with_info
+    from .lod import LodSet, lod_chain, placement_for, set_files, write_set
 
     out = Path(folder)
     if out.exists() and any(out.iterdir()) and not force:
         raise click.UsageError(f"{out} already holds files; give another --output, or --force")
     bar = Progress(quiet)
-    step = bar.stage("demo")
-    steps = 2 + 2 * len(DEMO_RATIOS)
+    bar.stage("demo")
     paths = sample.write(out)
     model = load(paths["reference"], animations=[paths["animation"]])
     walk = model.animations[0]
     frame = min(max(frame, 0.0), walk.frame_count - 1.0)
-    step(1 / steps)
-    rows = [("LOD0", model, None, None, paths["reference"])]
+    lods = LodSet([], "source", 1.0, placement_for("source"), paths["reference"], [walk.name], 16)
     compiling = CompileClock()
-    for i, ratio in enumerate(DEMO_RATIOS, 1):
-        started = time.perf_counter()
+    try:
         with compiling:
-            lod, _ = simplify_with_info(model, ratio=ratio)
-        seconds = time.perf_counter() - started - compiling.seconds
-        target = out / f"{sample.NAME}_lod{i}.smd"
-        save_model(lod, str(target), "source")
-        step((2 * i) / steps)
-        distance = surface_distance(model.mesh, lod.mesh, samples=50_000)
-        rows.append((f"LOD{i}", lod, seconds, distance, target))
-        step((2 * i + 1) / steps)
+            lods.chain = lod_chain(
+                model,
+                ratios=DEMO_RATIOS,
+                frames=lods.frames,
+                placement=lods.placement,
+                progress=bar.stage("making LODs"),
+            )
+    finally:
+        bar.close()
+    where = set_files(lods, out)
+    write_set(lods, where)
+    files = {0: paths["reference"], **where.files}
     strip_path = out / f"{sample.NAME}_lods.png"
-    drawn = _draw_strip(rows, walk, frame, strip_path)
-    bar.close()
+    drawn = _draw_strip([(f"LOD{lod.level}", lod.model) for lod in lods.chain], walk, frame, strip_path)
 
     first = model.mesh
     click.echo(
         f"The built-in sample: a lizard of {first.triangle_count:,} triangles, {len(model.skeleton)} bones, "
-        f"a {walk.frame_count}-frame walk; its LODs in {out}/\n"
+        f"a {walk.frame_count}-frame walk; its LOD set in {out}/\n"
     )
-    header = (
-        f"{'':5} {'kept':>5} {'triangles':>10} {'vertices':>9} {'time':>8} {'Hausdorff':>10} {'RMS':>8}  file"
-    )
-    lines = [header]
-    for name, m, seconds, d, path in rows:
-        kept = m.mesh.triangle_count / first.triangle_count
-        timing = "" if seconds is None else f"{seconds:.2f} s"
-        h = "" if d is None else percent(d["hausdorff_rel"])
-        rms = "" if d is None else percent(d["rms_rel"])
-        lines.append(
-            f"{name:5} {percent(kept):>5} {m.mesh.triangle_count:>10,} {m.mesh.vertex_count:>9,} "
-            f"{timing:>8} {h:>10} {rms:>8}  {path.name}"
+    rows = [("", "kept", "triangles", "vertices", "time", "Hausdorff", "RMS", "$lod", "file")]
+    for lod in lods.chain:
+        measured = lod.level > 0
+        rows.append(
+            (
+                f"LOD{lod.level}",
+                percent(lod.ratio),
+                f"{lod.triangles:,}",
+                f"{lod.vertices:,}",
+                f"{lod.seconds:.2f} s" if measured else "",
+                percent(lod.hausdorff_rel) if measured else "",
+                percent(lod.rms_rel) if measured else "",
+                f"{lod.threshold:.3g}" if measured else "",
+                files[lod.level].name,
+            )
         )
-    lines.append("(surface distances to LOD0, relative to its bounding-box diagonal)")
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = [
+        "  ".join(
+            c.ljust(w) if i in (0, len(row) - 1) else c.rjust(w)
+            for i, (c, w) in enumerate(zip(row, widths, strict=True))
+        ).rstrip()
+        for row in rows
+    ]
+    lines.append(
+        f"(Hausdorff and RMS: the worst distance to LOD0 over {lods.frames} frames of the walk, relative to"
+        " its\nbounding-box diagonal; $lod: Source's switch threshold for an error of 1 pixel)"
+    )
     if compiling.total:
         lines.append(
-            f"(the times leave out {compiling.total:.0f} s of compiling kernels, which later runs skip)"
+            f"(the times include {compiling.total:.0f} s of compiling kernels, which later runs skip)"
         )
+    if where.qc is not None:
+        lines.append(f"\nQC fragment for Source: {where.qc}; every figure in {where.json}")
     if drawn:
-        lines.append(f"\nLOD0 to LOD{len(DEMO_RATIOS)} at frame {frame:g} of the walk: {strip_path}")
-    lines.append(f"\nNext: meshreducer view {out / f'{sample.NAME}_lod1.smd'} --anim {paths['animation']}")
+        lines.append(f"LOD0 to LOD{len(lods.chain) - 1} at frame {frame:g} of the walk: {strip_path}")
+    lines.append(f"\nNext: meshreducer view {files[1]} --anim {paths['animation']}")
     click.echo("\n".join(lines))
 
 
