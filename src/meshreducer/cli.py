@@ -47,7 +47,7 @@ from .model import Animation, Model
 @click.version_option(__version__, prog_name="meshreducer")
 @click.option("-v", "--verbose", is_flag=True, help="Log what the library does (warnings are always shown).")
 def main(verbose: bool) -> None:
-    """Load, animate and simplify game models (Wavefront OBJ, Valve SMD)."""
+    """Load, animate and simplify game models (Wavefront OBJ, Valve SMD, glTF 2.0) and make their LOD sets."""
     logging.basicConfig(
         level=logging.INFO if verbose else logging.WARNING,
         format="meshreducer: %(levelname)s: %(message)s",
