@@ -1170,3 +1170,78 @@ def test_goblin_written_and_read_back_poses_the_same(goblin_glb, tmp_path):
         after, _ = anim.skin_model(back, 0, time=t)
         d, _ = cKDTree(before).query(after)
         assert d.max() < 1e-6 * diagonal, t
+
+
+def _model_arrays(m) -> dict:
+    out = {
+        k: getattr(m.mesh, k)
+        for k in ("positions", "normals", "uvs", "triangles", "bone_ids", "bone_weights")
+    }
+    out["skeleton"] = np.concatenate([m.skeleton.translations, m.skeleton.rotations], axis=1)
+    for i, a in enumerate(m.animations):
+        out[f"anim{i}"] = (a.translations, a.rotations, a.scales, a.times, a.fps)
+    return out
+
+
+@pytest.mark.corpus
+def test_goblin_fast_paths_read_as_the_field_by_field_ones(goblin_glb, tmp_path, monkeypatch):
+    """The reader's fast paths (all channels, nodes and output accessors checked at once, keys copied
+    and normalised by one kernel, the bind pose decomposed in a kernel) against the paths that read
+    every item field by field and decompose with numpy: the same model, the bind pose to rounding.
+    The goblin as Blender wrote it and as our writer writes it (other strides and layouts)."""
+    from meshreducer.io import _gltfanim, _gltfnodes, _gltfskin
+
+    gltf_write = pytest.importorskip("meshreducer.io.gltf_write")
+    again = tmp_path / "again.glb"
+    gltf_write.write(gltf.read(goblin_glb), again)
+    fast = {p: _model_arrays(gltf.read(p)) for p in (goblin_glb, again)}
+
+    def numpy_skeleton(doc, names, parents, bind_world, bone_nodes):
+        parent_world = np.where(
+            (parents >= 0)[:, None, None], bind_world[np.maximum(parents, 0)], np.eye(4)[None]
+        )
+        t, r, s, _ = _gltfnodes.decompose(np.linalg.solve(parent_world, bind_world))
+        unit = np.abs(s - 1.0).max() <= _gltfskin.UNIT_SCALE
+        return _gltfskin.Skeleton(
+            names, parents.astype(np.int32), t, _gltfskin.matrix_to_euler(r), None if unit else s
+        )
+
+    monkeypatch.setattr(_gltfanim, "_plain_channels", lambda *args: None)
+    monkeypatch.setattr(_gltfanim, "_plain_spans", lambda *args: None)
+    monkeypatch.setattr(_gltfnodes, "_plain_nodes", lambda *args: None)
+    monkeypatch.setattr(_gltfanim, "_direct", lambda *args: False)  # keys by numpy, then normalise_keys
+    monkeypatch.setattr(_gltfskin, "_skeleton", numpy_skeleton)
+    for path, want in fast.items():
+        got = _model_arrays(gltf.read(path))
+        assert got.keys() == want.keys()
+        for key in want:
+            if key == "skeleton":
+                np.testing.assert_allclose(got[key], want[key], rtol=0, atol=1e-12, err_msg=str(path))
+            elif key.startswith("anim"):
+                for a, b in zip(got[key], want[key], strict=True):
+                    assert (a is None) == (b is None) and (a is None or np.array_equal(a, b)), (path, key)
+            else:
+                assert np.array_equal(got[key], want[key]), (path, key)
+
+
+def test_nearest_rotation_is_the_polar_factor():
+    """Newton-Schulz steps (`_gltfnodes.nearest_rotation`) against the SVD's polar factor: random
+    rotations with float32 noise and scales removed, mirrors (det < 0) and a column of 0 (the SVD)."""
+    from meshreducer.io import _gltfnodes
+    from meshreducer.rotations import quaternion_to_matrix
+
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=(500, 4))
+    r = quaternion_to_matrix(q)
+    noisy = (r + rng.normal(scale=1e-7, size=r.shape)).astype(np.float32).astype(np.float64)
+    noisy /= np.linalg.norm(noisy, axis=-2, keepdims=True)
+    got = _gltfnodes.nearest_rotation(noisy)
+    want = _gltfnodes._svd_rotation(noisy)
+    assert np.abs(got - want).max() < 1e-14
+    assert np.abs(np.swapaxes(got, -1, -2) @ got - np.eye(3)).max() < 1e-14
+    assert not np.shares_memory(got, noisy)
+    flat = noisy.copy()
+    flat[0, :, 2] = 0.0  # rank 2: no Newton-Schulz, the SVD (its det flip included)
+    got = _gltfnodes.nearest_rotation(flat)
+    np.testing.assert_allclose(np.linalg.det(got), 1.0)
+    np.testing.assert_allclose(got, _gltfnodes._svd_rotation(flat), atol=1e-14)

@@ -52,6 +52,8 @@ _FLOAT32 = np.dtype("<f4")
 _XYZW_TO_WXYZ = np.array([3, 0, 1, 2], dtype=np.int64)
 _IN_ORDER = np.arange(4, dtype=np.int64)
 INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
+_INTERPOLATION_SET = frozenset(INTERPOLATIONS)
+_TARGET_PATHS = frozenset((*PATHS, "weights"))
 CUBIC_TOLERANCE = 1e-6
 # Sub-keys per cubic interval at most: a guard against absurd tangents (1e30) asking for billions; the
 # tolerance needs up to ~1000 on sparse, strongly curved keys (0.5 s apart, tests), far fewer on dense ones.
@@ -70,11 +72,13 @@ class Group:
     """The channels of one animation that share a sampler input, an interpolation and a path: decoded
     and evaluated together.
 
-    `raw` holds each track's output as the file stores it (a float32 view of the buffer, mostly):
-    where the animation's keys are the group's own (the usual case), it is written straight into the
-    Animation's arrays. `values` (and the cubic tangents), (tracks, keys, components) float64 with
-    rotations normalised, are made (`decode`) only where a track must be evaluated between its keys.
-    Rotations are in the file's (x, y, z, w) order until they are written into the Animation.
+    `raw` holds each track's output as the file stores it (a float32 view of the buffer, mostly),
+    made on first use (`tracks`): where the animation's keys are the group's own (the usual case) and
+    the tracks lie in one buffer (`words`), the kernel copies them from the buffer straight into the
+    Animation's arrays and no view is ever made. `values` (and the cubic tangents), (tracks, keys,
+    components) float64 with rotations normalised, are made (`decode`) only where a track must be
+    evaluated between its keys. Rotations are in the file's (x, y, z, w) order until they are written
+    into the Animation.
     """
 
     path: str
@@ -82,46 +86,120 @@ class Group:
     times: np.ndarray  # (K,)
     bones: np.ndarray  # (m,) the bone each track moves, increasing
     outputs: list[tuple[int, int]]  # (output accessor, sampler) of each track, for messages
-    raw: list[np.ndarray]  # (K or 3K, c) per track
+    raw: list[np.ndarray | None]  # (K or 3K, c) per track; None until `tracks` makes it from `spans`
     # where the tracks lie in one buffer (buffer, first float32 word, words between keys), None when
     # they are not all plain float32 tracks of one buffer on 4-byte boundaries
     words: tuple[int, np.ndarray, np.ndarray] | None = None
     values: np.ndarray | None = None  # (m, K, c)
     in_tangents: np.ndarray | None = None
     out_tangents: np.ndarray | None = None
+    # (buffer, byte offset, byte stride) of each plain float32 track whose view is not made yet
+    spans: list[tuple[int, int, int] | None] | None = None
 
     @property
     def per_key(self) -> int:
         return 3 if self.interpolation == "CUBICSPLINE" else 1
 
+    def tracks(self, doc: Document) -> list[np.ndarray]:
+        """`raw`, every track's view made (views of the file's bytes: no copy)."""
+        if self.spans is not None:
+            count, width = self.per_key * len(self.times), PATHS[self.path]
+            for k, span in enumerate(self.spans):  # per track, only where a track is needed as an array
+                if span is not None:
+                    buffer, start, stride = span
+                    self.raw[k] = np.ndarray((count, width), _FLOAT32, doc.buffer(buffer), start, (stride, 4))
+            self.spans = None
+        return self.raw  # type: ignore[return-value]
+
+
+def channels(doc: Document, a: int) -> list[Channel]:
+    """The channels of animation `a`, read and checked once (both `animated_nodes` and
+    `read_animations` use them)."""
+    key = ("channels", a)
+    cached = doc.derived.get(key)
+    if cached is not None:
+        return cached
+    pointer = f"/animations/{a}"
+    with doc.at(pointer):
+        anim = doc.item("animations", a)
+        samplers = doc.array(anim, pointer, "samplers")
+        items = doc.array(anim, pointer, "channels")
+        node_count, accessor_count = len(doc.section("nodes")), len(doc.section("accessors"))
+        out = _plain_channels(items, samplers, node_count, accessor_count)
+        if out is None:
+            out = []
+            for c, channel in enumerate(items):  # per channel: the common one with the fewest checks
+                ch = _plain_channel(channel, samplers, node_count, accessor_count)
+                if ch is None:
+                    ch = _checked_channel(doc, channel, f"{pointer}/channels/{c}", samplers, pointer)
+                out.append(ch)
+    doc.derived[key] = out
+    return out
+
+
+def _ints_in(values: list, stop: int) -> bool:
+    """Whether every value is an int (not a bool) in 0..stop-1 (one pass in C per test)."""
+    return set(map(type, values)) == {int} and min(values) >= 0 and max(values) < stop
+
+
+def _plain_channels(
+    items: list, samplers: list, node_count: int, accessor_count: int
+) -> list[Channel] | None:
+    """Every channel of an animation, when all are common ones (`_plain_channel`'s), read field by
+    field over all channels at once instead of channel by channel; None otherwise (and for none)."""
+    if not items or set(map(type, items)) != {dict} or type(samplers) is not list:
+        return None
+    targets = [c.get("target") for c in items]
+    chosen = [c.get("sampler") for c in items]
+    if set(map(type, targets)) != {dict} or not _ints_in(chosen, len(samplers)):
+        return None
+    nodes = [t.get("node") for t in targets]
+    paths = [t.get("path") for t in targets]
+    if (
+        not _ints_in(nodes, node_count)
+        or set(map(type, paths)) != {str}
+        or not _TARGET_PATHS.issuperset(paths)
+    ):
+        return None
+    used = [samplers[k] for k in chosen]
+    if set(map(type, used)) != {dict}:
+        return None
+    interpolations = [u.get("interpolation", "LINEAR") for u in used]
+    inputs = [u.get("input") for u in used]
+    outputs = [u.get("output") for u in used]
+    if (
+        set(map(type, interpolations)) != {str}
+        or not _INTERPOLATION_SET.issuperset(interpolations)
+        or not _ints_in(inputs, accessor_count)
+        or not _ints_in(outputs, accessor_count)
+    ):
+        return None
+    return list(zip(nodes, paths, chosen, interpolations, inputs, outputs, strict=True))
+
 
 def animated_nodes(doc: Document, count: int) -> np.ndarray:
     """(N,) nodes that a translation, rotation or scale channel of any animation moves."""
     out = np.zeros(count, dtype=bool)
-    for a in range(len(doc.section("animations"))):  # per animation and channel: a light first pass
-        pointer = f"/animations/{a}"
-        anim = doc.item("animations", a)
-        channels = doc.array(anim, pointer, "channels")
-        for c, channel in enumerate(channels):
-            cp = f"{pointer}/channels/{c}"
-            if not isinstance(channel, dict):
-                doc.fail(cp, f"expected an object, got {describe(channel)}")
-            target = doc.object(channel, cp, "target")
-            node = doc.ref(target, f"{cp}/target", "node", "nodes", None)
-            if node is not None and doc.string(target, f"{cp}/target", "path") in PATHS:
-                out[node] = True
+    moved = [
+        ch[0]
+        for a in range(len(doc.section("animations")))  # per animation and channel
+        for ch in channels(doc, a)
+        if ch[0] is not None and ch[1] != "weights"
+    ]
+    out[moved] = True
     return out
 
 
 def read_animations(doc: Document, nodes: Nodes, rig: Rig | None) -> list[Animation]:
     out = []
     ignored: list[int] = []
+    bone_of_node = None if rig is None else rig.bone_of_node.tolist()
     for a in range(len(doc.section("animations"))):  # per animation
         pointer = f"/animations/{a}"
         with doc.at(pointer):
             anim = doc.item("animations", a)
             name = doc.string(anim, pointer, "name", None) or f"animation{a}"
-            groups = _groups(doc, anim, pointer, rig, ignored)
+            groups = _groups(doc, a, pointer, bone_of_node, ignored)
             if rig is None:
                 continue
             if not groups:
@@ -194,16 +272,11 @@ def _checked_channel(doc: Document, channel: object, cp: str, samplers: list, po
     return node, path, s, interpolation, i, o
 
 
-def _groups(doc: Document, anim: dict, pointer: str, rig: Rig | None, ignored: list[int]) -> list[Group]:
-    samplers = doc.array(anim, pointer, "samplers")
-    channels = doc.array(anim, pointer, "channels")
-    node_count, accessor_count = len(doc.section("nodes")), len(doc.section("accessors"))
+def _groups(
+    doc: Document, a: int, pointer: str, bone_of_node: list[int] | None, ignored: list[int]
+) -> list[Group]:
     chosen: dict[tuple[int, str], tuple[int, str, int, int]] = {}
-    for c, channel in enumerate(channels):  # per channel
-        ch = _plain_channel(channel, samplers, node_count, accessor_count)
-        if ch is None:
-            ch = _checked_channel(doc, channel, f"{pointer}/channels/{c}", samplers, pointer)
-        node, path, s, interpolation, i, o = ch
+    for c, (node, path, s, interpolation, i, o) in enumerate(channels(doc, a)):  # per channel
         if path == "weights":
             doc.warn_once(
                 "morph",
@@ -213,7 +286,7 @@ def _groups(doc: Document, anim: dict, pointer: str, rig: Rig | None, ignored: l
             continue
         if node is None:  # an extension's target (KHR_animation_pointer): nothing of ours
             continue
-        bone = -1 if rig is None else int(rig.bone_of_node[node])
+        bone = -1 if bone_of_node is None else bone_of_node[node]
         if bone < 0:
             ignored.append(node)
             continue
@@ -222,6 +295,51 @@ def _groups(doc: Document, anim: dict, pointer: str, rig: Rig | None, ignored: l
     for (bone, path), (i, interpolation, o, s) in chosen.items():
         members.setdefault((i, interpolation, path), []).append((bone, o, s))
     return [_group(doc, pointer, key, tracks) for key, tracks in members.items()]
+
+
+def _plain_span(
+    doc: Document, acc: object, wanted: str, count: int, element: int, lengths: dict[int, int]
+) -> tuple[int, int, int] | None:
+    """(buffer, byte offset in it, byte stride) of a plain float32 output accessor of `count`
+    elements of `element` bytes, checked as `Document.buffer_view` and `_strided` check them (inside
+    its view, the view inside its buffer); None for any other, which the caller reads field by field.
+    `lengths`: the byte length of each buffer seen so far."""
+    if not (
+        type(acc) is dict
+        and acc.get("componentType") == FLOAT
+        and acc.get("type") == wanted
+        and acc.get("count") == count
+        and not acc.get("normalized", False)
+        and "sparse" not in acc
+    ):
+        return None
+    v, offset = acc.get("bufferView"), acc.get("byteOffset", 0)
+    views = doc.section("bufferViews")
+    if type(v) is not int or not 0 <= v < len(views) or type(offset) is not int or offset < 0:
+        return None
+    bv = views[v]
+    if type(bv) is not dict:
+        return None
+    buffer, start, length = bv.get("buffer"), bv.get("byteOffset", 0), bv.get("byteLength")
+    stride = bv.get("byteStride")
+    if not (
+        type(buffer) is int
+        and type(start) is int
+        and type(length) is int
+        and start >= 0
+        and length >= 1
+        and (stride is None or (type(stride) is int and 4 <= stride <= 252))
+    ):
+        return None
+    size = lengths.get(buffer)
+    if size is None:
+        if not 0 <= buffer < len(doc.section("buffers")):
+            return None
+        size = lengths[buffer] = len(doc.buffer(buffer))
+    stride = stride or element
+    if start + length > size or stride < element or offset + stride * (count - 1) + element > length:
+        return None
+    return buffer, start + offset, stride
 
 
 def _group(
@@ -233,50 +351,102 @@ def _group(
     times = _times(doc, input_index, f"{first_sp}/input")
     per_key = 3 if interpolation == "CUBICSPLINE" else 1
     wanted = "VEC3" if PATHS[path] == 3 else "VEC4"
-    accessors, views = doc.section("accessors"), doc.section("bufferViews")
+    accessors = doc.section("accessors")
     count, width = per_key * len(times), PATHS[path]
     element = 4 * width
-    raw = []
-    buffers, starts, strides = set(), [], []
-    for _, o, s in tracks:  # per channel: a float32 view of the file's bytes, with the fewest checks
-        acc = accessors[o]
-        values = None
-        if (
-            type(acc) is dict
-            and acc.get("componentType") == FLOAT
-            and acc.get("type") == wanted
-            and acc.get("count") == count
-            and not acc.get("normalized", False)
-            and "sparse" not in acc
-        ):
-            v, offset = acc.get("bufferView"), acc.get("byteOffset", 0)
-            if type(v) is int and 0 <= v < len(views) and type(offset) is int and offset >= 0:
-                data, stride = doc.buffer_view(v)
-                stride = stride or element
-                if stride >= element and offset + stride * (count - 1) + element <= len(data):
-                    values = np.ndarray((count, width), _FLOAT32, data, offset, (stride, 4))
-                    view = views[v]  # (checked by buffer_view)
-                    start = view.get("byteOffset", 0) + offset
-                    if not (start % 4 or stride % 4):
-                        buffers.add(view["buffer"])
-                        starts.append(start // 4)
-                        strides.append(stride // 4)
-        if values is None:  # anything else: read or explained field by field
-            values = _checked_output(doc, o, f"{pointer}/samplers/{s}/output", wanted, per_key, len(times))
-        raw.append(values)
-    words = None
-    if len(buffers) == 1 and len(starts) == len(tracks):
-        words = (buffers.pop(), np.array(starts, dtype=np.int64), np.array(strides, dtype=np.int64))
     bones = np.array([t[0] for t in tracks], dtype=np.int64)
-    return Group(path, interpolation, times, bones, [(o, s) for _, o, s in tracks], raw, words)
+    outputs = [(o, s) for _, o, s in tracks]
+    found = _plain_spans(doc, [accessors[o] for _, o, _ in tracks], wanted, count, element)
+    if found is not None:  # the usual group: all its tracks in one buffer, checked at once
+        buffer, starts, strides = found
+        spans: list[tuple[int, int, int] | None] = [
+            (buffer, a, d) for a, d in zip(starts, strides, strict=True)
+        ]
+        words = None
+        if not any([(a | d) & 3 for a, d in zip(starts, strides, strict=True)]):  # on 4-byte boundaries
+            words = (buffer, np.array(starts, dtype=np.int64) >> 2, np.array(strides, dtype=np.int64) >> 2)
+        return Group(path, interpolation, times, bones, outputs, [None] * len(tracks), words, spans=spans)
+    raw: list[np.ndarray | None] = []
+    spans = []
+    lengths: dict[int, int] = {}
+    for _, o, s in tracks:  # per channel: where its keys lie, with the fewest checks
+        span = _plain_span(doc, accessors[o], wanted, count, element, lengths)
+        if span is None:  # anything else: read or explained field by field
+            raw.append(_checked_output(doc, o, f"{pointer}/samplers/{s}/output", wanted, per_key, len(times)))
+        else:
+            raw.append(None)
+        spans.append(span)
+    return Group(path, interpolation, times, bones, outputs, raw, None, spans=spans)
+
+
+def _plain_spans(
+    doc: Document, accs: list, wanted: str, count: int, element: int
+) -> tuple[int, list[int], list[int]] | None:
+    """(buffer, byte offsets, byte strides) of a group's output accessors when every one is a plain
+    float32 accessor (`_plain_span`'s checks) and all lie in one buffer, for the kernel; None
+    otherwise: the caller then looks at them one by one. No view of the bytes is made and no
+    `Document.buffer_view` called per track (what the reader did before: a strided view, a cast and
+    checks per track). Measured (2-core machine under load, 2026-12-17, the goblin's 35 rotation
+    tracks, best of 7 x 3,000 calls, 4 times): 38-64 us."""
+    view_list = doc.section("bufferViews")
+    views = len(view_list)
+    buffer = None
+    size = 0
+    low = max(element, 4)
+    last = count - 1
+    starts, strides = [], []
+    for a in accs:  # per track
+        if (
+            type(a) is not dict
+            or a.get("componentType") != FLOAT
+            or a.get("type") != wanted
+            or a.get("count") != count
+            or a.get("normalized", False)
+            or "sparse" in a
+        ):
+            return None
+        v, o = a.get("bufferView"), a.get("byteOffset", 0)
+        if type(v) is not int or not 0 <= v < views or type(o) is not int or o < 0:
+            return None
+        bv = view_list[v]
+        if type(bv) is not dict:
+            return None
+        b, s, n, d = (
+            bv.get("buffer"),
+            bv.get("byteOffset", 0),
+            bv.get("byteLength"),
+            bv.get("byteStride", element),
+        )
+        if b != buffer:  # the first track's buffer; any other is left to the caller
+            if buffer is not None or type(b) is not int or not 0 <= b < len(doc.section("buffers")):
+                return None
+            buffer, size = b, len(doc.buffer(b))
+        # (in Python, not numpy: a huge number in the file stays a number)
+        if (
+            type(s) is not int
+            or type(n) is not int
+            or type(d) is not int
+            or s < 0
+            or n < 1
+            or not low <= d <= 252
+            or s + n > size
+            or o + d * last + element > n
+        ):
+            return None
+        starts.append(s + o)
+        strides.append(d)
+    if buffer is None:  # (no track: no group has none)
+        return None
+    return buffer, starts, strides
 
 
 def decode(doc: Document, pointer: str, g: Group) -> None:
     """Make `g.values` (and the tangents): float64, finite, rotations of length 1."""
     if g.values is not None:
         return
-    m, k = len(g.raw), len(g.raw[0])
-    values = np.concatenate(g.raw).astype(np.float64).reshape(m, k, -1)
+    raw = g.tracks(doc)
+    m, k = len(raw), len(raw[0])
+    values = np.concatenate(raw).astype(np.float64).reshape(m, k, -1)
     finite = np.isfinite(values).all(axis=(1, 2))
     if not finite.all():
         _bad_output(doc, pointer, g, int(np.argmax(~finite)), values.reshape(m * k, -1), "not finite")
@@ -293,7 +463,7 @@ def decode(doc: Document, pointer: str, g: Group) -> None:
 
 def _bad_output(doc: Document, pointer: str, g: Group, track: int, values: np.ndarray, what: str) -> None:
     o, s = g.outputs[track]
-    rows = np.asarray(g.raw[track], dtype=np.float64)
+    rows = np.asarray(g.tracks(doc)[track], dtype=np.float64)
     bad = ~np.isfinite(rows).all(axis=1) if what == "not finite" else ~(np.abs(rows).max(axis=1) > 0)
     key = int(np.argmax(bad))
     doc.fail(
@@ -456,6 +626,17 @@ def evaluate(g: Group, times: np.ndarray, left: np.ndarray) -> np.ndarray:
 def key_grid(doc: Document, pointer: str, groups: list[Group]) -> tuple[np.ndarray, np.ndarray]:
     """(times (F,), left (F,)): the union of the groups' key times (and cubic sub-keys) from 0 on,
     a jump's time twice, its first sample marked `left`."""
+    first = groups[0].times
+    if (
+        all(g.times is first and g.interpolation == "LINEAR" for g in groups)
+        and len(first)
+        and first[0] >= 0.0
+        and (len(first) < 2 or not (first[1:] == first[:-1]).any())
+    ):
+        # the usual animation: every channel on one input accessor, linear, no time given twice (no
+        # jump): the grid is that input (from 0 on), with none of the unions below
+        distinct = first if first[0] == 0.0 else np.concatenate([np.zeros(1), first])  # (read-only)
+        return distinct, np.zeros(len(distinct), dtype=bool)
     seen: set[int] = set()
     parts = [np.zeros(1)]
     jumps = []
@@ -483,18 +664,24 @@ def key_grid(doc: Document, pointer: str, groups: list[Group]) -> tuple[np.ndarr
 
 def frame_rate(times: np.ndarray) -> tuple[float, bool]:
     """(fps, whether the keys are exactly 0, 1/fps, 2/fps, ...), see the module docstring."""
-    distinct = np.unique(times)
+    steps = np.diff(times)
+    # the grid's times never decrease: where none repeats, they are their own distinct times
+    distinct = times if steps.size and steps.min() > 0.0 else np.unique(times)
     if len(distinct) < 2:
         return DEFAULT_FPS, len(times) <= 1
-    h = float(np.median(np.diff(distinct)))
-    n = np.round(distinct / h)
-    on_grid = np.abs(distinct - n * h).max() <= GRID_TOLERANCE * h and len(np.unique(n)) == len(n)
-    fps = float(n[-1] / distinct[-1]) if on_grid and distinct[-1] > 0 else 1.0 / h
+    if distinct is not times:
+        steps = np.diff(distinct)
+    steps = np.sort(steps)
+    middle = len(steps) // 2  # the median (as np.median takes it, without its overhead)
+    h = float(steps[middle] if len(steps) % 2 else (steps[middle - 1] + steps[middle]) / 2)
+    worst, apart, last = kernels.grid_fit(np.ascontiguousarray(distinct, dtype=np.float64), h)
+    on_grid = worst <= GRID_TOLERANCE * h and apart
+    fps = float(last / distinct[-1]) if on_grid and distinct[-1] > 0 else 1.0 / h
     nearest = min(COMMON_RATES, key=lambda r: abs(r - fps))
     if abs(nearest - fps) <= RATE_TOLERANCE * nearest:
         fps = nearest
-    even = len(distinct) == len(times) and bool(
-        np.all(np.abs(times - np.arange(len(times)) / fps) <= FLOAT32_EPS * times + 1e-12)
+    even = len(distinct) == len(times) and kernels.on_frames(
+        np.ascontiguousarray(times, dtype=np.float64), fps, FLOAT32_EPS
     )
     return fps, even
 
@@ -512,10 +699,10 @@ def _write(out: np.ndarray, bones: np.ndarray, values: np.ndarray, xyzw: bool) -
         out[:, columns] = turned
 
 
-def _write_raw(out: np.ndarray, g: Group, xyzw: bool) -> None:
+def _write_raw(doc: Document, out: np.ndarray, g: Group, xyzw: bool) -> None:
     """The group's keys as the file stores them, track by track: each float32 column is cast on its
     way into `out`, with no array of its own (fresh memory costs more than the extra calls)."""
-    for bone, raw in zip(g.bones.tolist(), g.raw, strict=True):  # per track
+    for bone, raw in zip(g.bones.tolist(), g.tracks(doc), strict=True):  # per track
         if xyzw:
             out[:, bone, 0] = raw[:, 3]
             out[:, bone, 1:] = raw[:, :3]
@@ -523,34 +710,77 @@ def _write_raw(out: np.ndarray, g: Group, xyzw: bool) -> None:
             out[:, bone] = raw
 
 
-def _keys(doc: Document, pointer: str, name: str, groups: list[Group], rest: np.ndarray,
-          times: np.ndarray, left: np.ndarray, out: np.ndarray) -> np.ndarray:  # fmt: skip
-    """`out` (F, B, c) filled with the keys of one path: rest values where no channel moves the bone."""
+def _direct(g: Group, times: np.ndarray, left: np.ndarray) -> bool:
+    """Whether the kernel copies `g` from the buffer as it is: the grid is the group's own keys and
+    its tracks are float32 words of one buffer."""
+    return (
+        g.words is not None
+        and g.per_key == 1
+        and g.values is None
+        and (g.times is times or (not left.any() and np.array_equal(times, g.times)))
+    )
+
+
+def _keys(doc: Document, pointer: str, name: str, groups: list[Group], rest: np.ndarray, times: np.ndarray,
+          left: np.ndarray, out: np.ndarray, fused: bool = False) -> np.ndarray:  # fmt: skip
+    """`out` (F, B, c) filled with the keys of one path: rest values where no channel moves the bone.
+    `fused` (rotations whose every group the kernel copies): the keys come out normalised, as
+    `_normalised` leaves them, and need no pass of it."""
+    rotation = name == "rotation"
+    fused = fused and rotation
     b = len(rest)
     moved = np.zeros(b, dtype=bool)
     for g in groups:
         moved[g.bones] = True
     if not moved.all():
         still = np.flatnonzero(~moved)
-        out[:, still] = rest[still]
-    rotation = name == "rotation"
+        values = rest[still]  # (finite: the nodes' TRS are checked)
+        if fused:  # normalised once as normalise_keys would normalise each key of them (all alike)
+            values = values[None].copy()
+            kernels.normalise_keys(values)
+        out[:, still] = values
+    checked = True  # whether every value written is known to be finite
     own_keys = len(times) and not left.any()
     for g in groups:  # per group of channels
-        if own_keys and g.per_key == 1 and g.values is None and np.array_equal(times, g.times):
-            if g.words is not None:  # checked below, on the whole array
-                buffer, starts, strides = g.words
-                order = _XYZW_TO_WXYZ if rotation else _IN_ORDER[: out.shape[2]]
-                kernels.scatter_tracks(doc.words(buffer), starts, strides, g.bones, order, out)
-            else:
-                _write_raw(out, g, rotation)
+        if (fused or not rotation) and _direct(g, times, left):
+            buffer, starts, strides = g.words  # type: ignore[misc]
+            mode = kernels.ROTATIONS if rotation else kernels.COPY
+            bad = kernels.scatter_tracks(doc.words(buffer), starts, strides, g.bones, mode, 0.0, out)
+            if bad >= 0:
+                track = int(np.searchsorted(g.bones, bad % b))
+                finite = np.isfinite(g.tracks(doc)[track]).all()
+                _bad_output(doc, pointer, g, track, out, "zero, not a quaternion" if finite else "not finite")
+        elif own_keys and g.per_key == 1 and g.values is None and np.array_equal(times, g.times):
+            _write_raw(doc, out, g, rotation)
+            checked = False
         else:
             decode(doc, pointer, g)
             _write(out, g.bones, evaluate(g, times, left), rotation)
-    if not (np.isfinite(out.min()) and np.isfinite(out.max())):  # (a NaN or inf is one of them)
+            checked = False
+    # (a NaN or inf is the smallest or the largest value)
+    if not checked and not (np.isfinite(out.min()) and np.isfinite(out.max())):
         bone = int(np.argmax(~np.isfinite(out).all(axis=(0, 2))))
         g = next(g for g in groups if bone in g.bones)
         _bad_output(doc, pointer, g, int(np.searchsorted(g.bones, bone)), out, "not finite")
     return out
+
+
+def _unit_scales(doc: Document, groups: list[Group], rest: np.ndarray, times: np.ndarray,
+                 left: np.ndarray) -> bool | None:  # fmt: skip
+    """Whether every scale key is 1 (within `UNIT_SCALE`), told without making the keys: from the
+    file's bytes where the kernel can read every group; None where it cannot (the keys are then made
+    and looked at as they are)."""
+    moved = np.zeros(len(rest), dtype=bool)
+    nothing = np.empty((len(times), len(rest), 0))  # the kernel writes nothing: only the shape is read
+    for g in groups:  # per group of scale channels
+        if not _direct(g, times, left):
+            return None
+        buffer, starts, strides = g.words  # type: ignore[misc]
+        words = doc.words(buffer)
+        if kernels.scatter_tracks(words, starts, strides, g.bones, kernels.UNIT, UNIT_SCALE, nothing) >= 0:
+            return False
+        moved[g.bones] = True
+    return _near_one(rest[~moved])
 
 
 def _normalised(doc: Document, pointer: str, rotations: np.ndarray, groups: list[Group]) -> np.ndarray:
@@ -563,36 +793,63 @@ def _normalised(doc: Document, pointer: str, rotations: np.ndarray, groups: list
     return rotations
 
 
+def _rest(doc: Document, nodes: Nodes, rig: Rig) -> dict[str, np.ndarray]:
+    """The rest TRS of every bone (B, c), once per file: the keys of bones without a channel."""
+    cached = doc.derived.get("rest")
+    if cached is not None:
+        return cached
+    bone_nodes = np.array(rig.bone_nodes, dtype=np.int64)
+    if (bone_nodes >= 0).all():  # every bone a node (no extra static root): their rest TRS as they are
+        rest = {
+            "translation": nodes.translations[bone_nodes],
+            "rotation": nodes.quaternions[bone_nodes],
+            "scale": nodes.scales[bone_nodes],
+        }
+    else:
+        real = bone_nodes >= 0
+        b = len(bone_nodes)
+        rest = {
+            "translation": np.zeros((b, 3)),
+            "rotation": np.zeros((b, 4)),
+            "scale": np.ones((b, 3)),
+        }
+        rest["rotation"][:, 0] = 1.0
+        rest["translation"][real] = nodes.translations[bone_nodes[real]]
+        rest["rotation"][real] = nodes.quaternions[bone_nodes[real]]
+        rest["scale"][real] = nodes.scales[bone_nodes[real]]
+    doc.derived["rest"] = rest
+    return rest
+
+
 def _animation(
     doc: Document, pointer: str, name: str, groups: list[Group], nodes: Nodes, rig: Rig
 ) -> Animation:
     times, left = key_grid(doc, pointer, groups)
     f = len(times)
-    bone_nodes = np.array(rig.bone_nodes)
-    real = bone_nodes >= 0
-    b = len(bone_nodes)
-    rest = {
-        "translation": np.zeros((b, 3)),
-        "rotation": np.tile([1.0, 0.0, 0.0, 0.0], (b, 1)),
-        "scale": np.ones((b, 3)),
-    }
-    rest["translation"][real] = nodes.translations[bone_nodes[real]]
-    rest["rotation"][real] = nodes.quaternions[bone_nodes[real]]
-    rest["scale"][real] = nodes.scales[bone_nodes[real]]
-    paths = [p for p in PATHS if p != "scale" or any(g.path == p for g in groups) or not _near_one(rest[p])]
+    rest = _rest(doc, nodes, rig)
+    b = len(rig.bone_nodes)
+    mine = {path: [g for g in groups if g.path == path] for path in PATHS}
+    # scale keys that are all 1 are not stored: where the kernel can tell from the file's bytes, they
+    # are not made either
+    paths = ["translation", "rotation"]
+    unit = _unit_scales(doc, mine["scale"], rest["scale"], times, left)
+    if not unit:
+        paths.append("scale")
     # one block for every key array (and the scratch of _normalised): fresh memory in huge pages
     sizes = [f * b * PATHS[p] for p in paths]
     block = pages.empty(sum(sizes))
-    starts = np.cumsum([0, *sizes])
     keys: dict[str, np.ndarray | None] = dict.fromkeys(PATHS)
-    for path, start, size in zip(paths, starts[:-1], sizes, strict=True):  # translation, rotation, scale
+    start = 0
+    fused = all(_direct(g, times, left) for g in mine["rotation"])
+    for path, size in zip(paths, sizes, strict=True):  # translation, rotation, scale
         out = block[start : start + size].reshape(f, b, PATHS[path])
-        mine = [g for g in groups if g.path == path]
-        keys[path] = _keys(doc, pointer, path, mine, rest[path], times, left, out)
-    rotation_groups = [g for g in groups if g.path == "rotation"]
-    rotations = _normalised(doc, pointer, keys["rotation"], rotation_groups)
+        start += size
+        keys[path] = _keys(doc, pointer, path, mine[path], rest[path], times, left, out, fused)
+    rotations = keys["rotation"]
+    if not fused:
+        rotations = _normalised(doc, pointer, rotations, mine["rotation"])
     scales = keys["scale"]
-    if scales is not None and _near_one(scales):
+    if scales is not None and unit is None and _near_one(scales):  # (False: a key is not 1)
         scales = None
     fps, even = frame_rate(times)
     return Animation(
@@ -603,7 +860,7 @@ def _animation(
         rotations,
         fps=fps,
         source=doc.path,
-        times=None if even else times,
+        times=None if even else np.array(times),  # (the grid may be an accessor's cached array)
         scales=scales,
     )
 

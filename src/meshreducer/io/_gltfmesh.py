@@ -313,8 +313,27 @@ def fold_links(
     return bones[:, :k].astype(np.int32), w[:, :k]
 
 
+def _own(values: np.ndarray) -> np.ndarray:
+    """`values` when writable (made for this part), else a copy."""
+    return values if values.flags.writeable else values.copy()
+
+
 def concatenate(parts: list[Part], skinned: bool) -> dict[str, np.ndarray]:
     """The Mesh arrays of all parts, one after another; links padded to the widest part's K."""
+    if len(parts) == 1 and (not skinned or parts[0].bone_ids is not None):
+        # one primitive (the usual file): its arrays as they are where they are the part's own (a
+        # cached accessor's are read-only, and shared: copied), not copied into new ones
+        p = parts[0]
+        out = {
+            "positions": _own(p.positions),
+            "normals": _own(p.normals),
+            "uvs": _own(p.uvs),
+            "triangles": _own(p.triangles),
+            "material_ids": np.full(len(p.triangles), p.material, dtype=np.int32),
+        }
+        if skinned:
+            out["bone_ids"], out["bone_weights"] = _own(p.bone_ids), _own(p.bone_weights)
+        return out
     offsets = np.cumsum([0] + [len(p.positions) for p in parts])
     out = {
         "positions": np.concatenate([p.positions for p in parts]),

@@ -8,12 +8,13 @@ its rest TRS.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..model import bone_depths
 from ..rotations import matrix_to_quaternion, quaternion_to_matrix
+from . import _gltfkernels as kernels
 from ._gltfdoc import Document
 
 # The last row of a node matrix must be (0, 0, 0, 1) to this tolerance: glTF transforms are affine.
@@ -21,6 +22,13 @@ AFFINE_TOLERANCE = 1e-6
 # Local matrices whose 3x3 part is rotation x scale to this relative tolerance decompose exactly;
 # beyond it the shear is lost (with one warning per file).
 SHEAR_TOLERANCE = 1e-6
+# The polar factor by Newton-Schulz steps (`nearest_rotation`): converged when RᵀR is I to a few
+# roundings of 1; started only within POLAR_REACH of a rotation. A step takes the error D = RᵀR - I
+# to about -3/4 D², so POLAR_STEPS reach from POLAR_REACH (0.5 -> 0.19 -> 0.026 -> 5e-4 -> 2e-7 ->
+# 3e-14 -> rounding) with one to spare.
+POLAR_CONVERGED = 1e-15
+POLAR_REACH = 0.5
+POLAR_STEPS = 8
 
 
 @dataclass
@@ -38,18 +46,20 @@ class Nodes:
     mesh: list[int | None]
     skin: list[int | None]
     drawn: np.ndarray  # (N,) bool: in the scene that is shown
+    parent_list: list[int]  # `parents` as a list: the per-node loops read it without numpy's scalars
 
     def __len__(self) -> int:
         return len(self.names)
 
     def with_ancestors(self, flags: np.ndarray) -> np.ndarray:
         """(N,) `flags` or'ed with every flagged node's ancestors."""
-        out = np.asarray(flags, dtype=bool).copy()
-        for n in reversed(self.order):
-            p = self.parents[n]
+        out = np.asarray(flags, dtype=bool).tolist()
+        parents = self.parent_list
+        for n in reversed(self.order):  # per node, children before parents
+            p = parents[n]
             if p >= 0 and out[n]:
                 out[p] = True
-        return out
+        return np.array(out, dtype=bool)
 
 
 def trs_matrix(translation: np.ndarray, quaternion: np.ndarray, scale: np.ndarray) -> np.ndarray:
@@ -66,7 +76,7 @@ def decompose(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     affine (..., 4, 4) matrices = T · R · S.
 
     Scales are the column lengths, the first one negative for a mirror (det < 0); the rotation is the
-    nearest one to the rest (polar decomposition by SVD), so float noise in the file does not make it
+    nearest one to the rest (its polar factor), so float noise in the file does not make it
     non-orthogonal. `sheared` marks matrices that T · R · S does not rebuild to `SHEAR_TOLERANCE`.
     """
     m = np.asarray(matrices, dtype=np.float64)
@@ -74,16 +84,49 @@ def decompose(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     scales = np.linalg.norm(a, axis=-2)
     scales[..., 0] *= np.where(np.linalg.det(a) < 0.0, -1.0, 1.0)
     safe = np.where(scales == 0.0, 1.0, scales)
-    u, _, vt = np.linalg.svd(a / safe[..., None, :])
+    rotation = nearest_rotation(a / safe[..., None, :])
+    rebuilt = rotation * scales[..., None, :]
+    size = np.maximum(np.abs(a).max(axis=(-2, -1)), 1e-300)
+    sheared = np.abs(rebuilt - a).max(axis=(-2, -1)) > SHEAR_TOLERANCE * size
+    return m[..., :3, 3].copy(), rotation, scales, sheared
+
+
+def nearest_rotation(a: np.ndarray) -> np.ndarray:
+    """The rotation nearest to each (..., 3, 3) `a` whose columns have length 1 (or 0).
+
+    Matrices of a file are rotations to float precision: there the Newton-Schulz step
+    R <- R (3 I - RᵀR) / 2, which squares the error RᵀR - I each time, reaches the polar factor in two
+    or three batched products (from 1e-7, float32's noise: 1e-14, then rounding); anything further
+    from a rotation (a column of 0, a shear) takes the SVD, as every matrix did before. The result
+    differs from the SVD's by rounding (the corpus models' bind poses: 2e-14 at most). Measured (2-core
+    machine under load, 2026-12-17, the goblin's 35 bind matrices): the SVD 133-182 us, this 100 us;
+    the reader's bind pose takes the same steps in a kernel (`_gltfkernels.bind_locals`).
+    """
+    eye = np.eye(3)
+    r = a
+    for _ in range(POLAR_STEPS):  # per step, over all matrices at once
+        gram = np.swapaxes(r, -1, -2) @ r
+        error = np.abs(gram - eye).max(initial=0.0)
+        if error <= POLAR_CONVERGED:
+            if r is not a or not len(r):
+                return r
+            break  # (a itself: copied below, as the caller owns the result)
+        if not error <= POLAR_REACH:
+            return _svd_rotation(a)
+        r = r @ (1.5 * eye - 0.5 * gram)
+    else:
+        return _svd_rotation(a)
+    return r.copy()
+
+
+def _svd_rotation(a: np.ndarray) -> np.ndarray:
+    u, _, vt = np.linalg.svd(a)
     rotation = u @ vt
     flip = np.linalg.det(rotation) < 0.0  # only where a scale is 0 (a rank-deficient matrix)
     if flip.any():
         u[flip, :, 2] *= -1.0
         rotation = u @ vt
-    rebuilt = rotation * scales[..., None, :]
-    size = np.maximum(np.abs(a).max(axis=(-2, -1)), 1e-300)
-    sheared = np.abs(rebuilt - a).max(axis=(-2, -1)) > SHEAR_TOLERANCE * size
-    return m[..., :3, 3].copy(), rotation, scales, sheared
+    return rotation
 
 
 def _matrix_node(doc: Document, matrix: list[float], pointer: str) -> tuple[np.ndarray, list, list, list]:
@@ -155,6 +198,51 @@ def _plain_node(node: object, n: int, counts: tuple[int, int]) -> tuple | None:
     return children, t, r, sc, name, mesh, skin
 
 
+def _vectors(values: list, length: int, default: list[float]) -> list | None:
+    """`values` with None as `default`, when every other one is a list of `length` JSON numbers
+    (finiteness is checked later, for all nodes at once); None otherwise."""
+    out = [default if v is None else v for v in values]
+    if set(map(type, out)) != {list} or any([len(v) != length for v in out]):
+        return None
+    if not _NUMBER_TYPES.issuperset(map(type, itertools.chain.from_iterable(out))):
+        return None
+    return out
+
+
+def _optional_ints(values: list, stop: int) -> bool:
+    """Whether every value is None or an int (not a bool) in 0..stop-1."""
+    given = [v for v in values if v is not None]
+    return not given or (set(map(type, given)) == {int} and min(given) >= 0 and max(given) < stop)
+
+
+def _plain_nodes(raw: list, counts: tuple[int, int]) -> tuple | None:
+    """(children, translations, rotations, scales, names, meshes, skins), a list each, of every node
+    when all are common TRS nodes (`_plain_node`'s), read field by field over all nodes at once
+    instead of node by node; None otherwise (and for none)."""
+    n = len(raw)
+    if not n or set(map(type, raw)) != {dict} or any(["matrix" in node for node in raw]):
+        return None
+    children = [node.get("children", ()) for node in raw]
+    if not {list, tuple}.issuperset(map(type, children)):  # (a tuple is the default: JSON has none)
+        return None
+    flat = list(itertools.chain.from_iterable(children))
+    if flat and not (set(map(type, flat)) == {int} and min(flat) >= 0 and max(flat) < n):
+        return None
+    t = _vectors([node.get("translation") for node in raw], 3, _NO_TRANSLATION)
+    r = _vectors([node.get("rotation") for node in raw], 4, _NO_ROTATION)
+    sc = _vectors([node.get("scale") for node in raw], 3, _NO_SCALE)
+    if t is None or r is None or sc is None:
+        return None
+    names = [node.get("name") for node in raw]
+    meshes = [node.get("mesh") for node in raw]
+    skins = [node.get("skin") for node in raw]
+    if not {str, type(None)}.issuperset(map(type, names)):
+        return None
+    if not (_optional_ints(meshes, counts[0]) and _optional_ints(skins, counts[1])):
+        return None
+    return children, t, r, sc, names, meshes, skins
+
+
 def _checked_node(doc: Document, node: dict, i: int) -> tuple:
     pointer = f"/nodes/{i}"
     node = doc.item("nodes", i)
@@ -181,18 +269,32 @@ def read_nodes(doc: Document) -> Nodes:
     raw = doc.section("nodes")
     n = len(raw)
     counts = (len(doc.section("meshes")), len(doc.section("skins")))
-    parents = np.full(n, -1, dtype=np.int64)
+    parents = [-1] * n
     translations, rotations, scales = [], [], []
     matrix_nodes: dict[int, np.ndarray] = {}
     names, meshes, skins = [], [], []
     children_of: list = []
+    plain = _plain_nodes(raw, counts)
+    if plain is not None:  # the usual file: every node's fields read at once
+        children_of, translations, rotations, scales, given_names, meshes, skins = plain
+        names = [f"node{i}" if name is None else name for i, name in enumerate(given_names)]
     for i in range(n):  # per node: the JSON fields; the matrices are made for all nodes at once below
-        fields = _plain_node(raw[i], n, counts)
-        if fields is None:
-            *fields, m = _checked_node(doc, raw[i], i)
-            if m is not None:
-                matrix_nodes[i] = m
-        children, t, r, sc, name, mesh, skin = fields
+        if plain is not None:
+            children = children_of[i]
+        else:
+            fields = _plain_node(raw[i], n, counts)
+            if fields is None:
+                *fields, m = _checked_node(doc, raw[i], i)
+                if m is not None:
+                    matrix_nodes[i] = m
+            children, t, r, sc, name, mesh, skin = fields
+            children_of.append(children)
+            translations.append(t)
+            rotations.append(r)
+            scales.append(sc)
+            names.append(f"node{i}" if name is None else name)
+            meshes.append(mesh)
+            skins.append(skin)
         for k, c in enumerate(children):
             if c == i:
                 doc.fail(f"/nodes/{i}/children/{k}", f"node {i} is its own child")
@@ -202,45 +304,50 @@ def read_nodes(doc: Document) -> Nodes:
                     f"node {c} already has a parent (node {parents[c]}); a node has at most one",
                 )
             parents[c] = i
-        children_of.append(children)
-        translations.append(t)
-        rotations.append(r)
-        scales.append(sc)
-        names.append(f"node{i}" if name is None else name)
-        meshes.append(mesh)
-        skins.append(skin)
     t = np.array(translations, dtype=np.float64).reshape(n, 3)
     xyzw = np.array(rotations, dtype=np.float64).reshape(n, 4)
     s = np.array(scales, dtype=np.float64).reshape(n, 3)
-    for what, values in (("translation", t), ("rotation", xyzw), ("scale", s)):
-        finite = np.isfinite(values).all(axis=1)
-        if not finite.all():
-            bad = int(np.argmax(~finite))
-            doc.fail(f"/nodes/{bad}/{what}", f"expected finite numbers, got {values[bad].tolist()}")
+    if not (np.isfinite(t).all() and np.isfinite(xyzw).all() and np.isfinite(s).all()):
+        for what, values in (("translation", t), ("rotation", xyzw), ("scale", s)):
+            finite = np.isfinite(values).all(axis=1)
+            if not finite.all():
+                bad = int(np.argmax(~finite))
+                doc.fail(f"/nodes/{bad}/{what}", f"expected finite numbers, got {values[bad].tolist()}")
     length = np.sqrt(np.einsum("ij,ij->i", xyzw, xyzw))
     if not (length > 0).all():
         bad = int(np.argmax(~(length > 0)))
         doc.fail(f"/nodes/{bad}/rotation", "not a rotation quaternion (its length is 0)")
     q = (xyzw / length[:, None])[:, [3, 0, 1, 2]]
-    local = trs_matrix(t, q, s)
-    for i, m in matrix_nodes.items():  # the file's own matrix, not its TRS rebuilt
-        local[i] = m
-    try:
-        depth = bone_depths(parents)
-    except ValueError:
-        doc.fail("/nodes", "the nodes' children form a cycle")
+    # pre-order over the forest; a node that no root reaches lies on (or under) a cycle of children
     order: list[int] = []
-    stack = [int(r) for r in np.flatnonzero(parents < 0)[::-1]]
+    stack = [i for i in range(n - 1, -1, -1) if parents[i] < 0]
     while stack:  # per node
         i = stack.pop()
         order.append(i)
         stack.extend(reversed(children_of[i]))
-    world = local.copy()
-    for d in range(1, int(depth.max(initial=0)) + 1):  # one batched product per depth level
-        level = np.flatnonzero(depth == d)
-        world[level] = world[parents[level]] @ local[level]
+    if len(order) < n:
+        doc.fail("/nodes", "the nodes' children form a cycle")
+    local = np.empty((n, 4, 4))
+    given = np.zeros(n, dtype=bool)
+    for i, m in matrix_nodes.items():  # the file's own matrix, not its TRS rebuilt
+        local[i] = m
+        given[i] = True
+    world = np.empty((n, 4, 4))
+    parent_array = np.array(parents, dtype=np.int64)
+    kernels.node_matrices(t, q, s, given, np.array(order, dtype=np.int64), parent_array, local, world)
     nodes = Nodes(
-        _unique_names(names), parents, order, local, world, t, q, s, meshes, skins, np.zeros(n, dtype=bool)
+        _unique_names(names),
+        parent_array,
+        order,
+        local,
+        world,
+        t,
+        q,
+        s,
+        meshes,
+        skins,
+        np.zeros(n, dtype=bool),
+        parents,
     )
     nodes.drawn = _scene_nodes(doc, nodes)
     return nodes
@@ -248,23 +355,24 @@ def read_nodes(doc: Document) -> Nodes:
 
 def _scene_nodes(doc: Document, nodes: Nodes) -> np.ndarray:
     """The nodes shown: those of `scene`, else of scenes[0], else every root with its descendants."""
-    roots = nodes.parents < 0
+    parents = nodes.parent_list
     scene = doc.ref(doc.root, "", "scene", "scenes", None)
     if scene is None and doc.section("scenes"):
         scene = 0
-    if scene is not None:
+    if scene is None:
+        drawn = [p < 0 for p in parents]
+    else:
         pointer = f"/scenes/{scene}"
         listed = doc.integers(doc.item("scenes", scene), pointer, "nodes", [])
-        roots = np.zeros(len(nodes), dtype=bool)
+        drawn = [False] * len(parents)
         for k, r in enumerate(listed):
             where = f"{pointer}/nodes/{k}"
             doc.check_index(where, r, "nodes")
-            if nodes.parents[r] >= 0:
-                doc.fail(where, f"node {r} is not a root (its parent is node {nodes.parents[r]})")
-            roots[r] = True
-    drawn = roots.copy()
+            if parents[r] >= 0:
+                doc.fail(where, f"node {r} is not a root (its parent is node {parents[r]})")
+            drawn[r] = True
     for i in nodes.order:  # parents first: a node is drawn when its root is
-        p = nodes.parents[i]
+        p = parents[i]
         if p >= 0 and drawn[p]:
             drawn[i] = True
-    return drawn
+    return np.array(drawn, dtype=bool)

@@ -27,9 +27,10 @@ import numpy as np
 
 from ..model import Skeleton
 from ..rotations import matrix_to_euler
+from . import _gltfkernels as kernels
 from ._gltfaccessors import matrices
 from ._gltfdoc import Document
-from ._gltfnodes import Nodes, decompose
+from ._gltfnodes import POLAR_CONVERGED, POLAR_REACH, POLAR_STEPS, SHEAR_TOLERANCE, Nodes, decompose
 
 UNIT_SCALE = 1e-9
 BIND_TOLERANCE = 1e-6
@@ -58,14 +59,18 @@ def read_skin(doc: Document, index: int, nodes: Nodes) -> Skin:
     pointer = f"/skins/{index}"
     with doc.at(pointer):
         skin = doc.item("skins", index)
-        joints = doc.integers(skin, pointer, "joints")
-        if not joints:
-            doc.fail(f"{pointer}/joints", "a skin needs at least one joint")
-        for k, j in enumerate(joints):
-            doc.check_index(f"{pointer}/joints/{k}", j, "nodes")
-        joints_arr = np.array(joints, dtype=np.int64)
-        if len(np.unique(joints_arr)) != len(joints_arr):
+        joints = skin.get("joints")
+        n = len(nodes)
+        # the common list (integers, each a node) with one pass; anything else checked joint by joint
+        if not (type(joints) is list and joints and all(type(j) is int and 0 <= j < n for j in joints)):
+            joints = doc.integers(skin, pointer, "joints")
+            if not joints:
+                doc.fail(f"{pointer}/joints", "a skin needs at least one joint")
+            for k, j in enumerate(joints):
+                doc.check_index(f"{pointer}/joints/{k}", j, "nodes")
+        if len(set(joints)) != len(joints):
             doc.fail(f"{pointer}/joints", "a node is listed twice")
+        joints_arr = np.array(joints, dtype=np.int64)
         ibm_index = doc.ref(skin, pointer, "inverseBindMatrices", "accessors", None)
         if ibm_index is None:
             bind = np.broadcast_to(np.eye(4), (len(joints), 4, 4)).copy()
@@ -76,18 +81,12 @@ def read_skin(doc: Document, index: int, nodes: Nodes) -> Skin:
                     f"/accessors/{ibm_index}/count",
                     f"{len(ibm)} inverse bind matrices for the {len(joints)} joints of {pointer}",
                 )
-            ibm = ibm[: len(joints)].copy()
-            ibm[:, 3] = (0.0, 0.0, 0.0, 1.0)
-            det = np.linalg.det(ibm[:, :3, :3])
-            scale = np.abs(ibm[:, :3, :3]).max(axis=(1, 2)) ** 3
-            singular = ~(np.abs(det) > 1e-12 * scale)
-            if singular.any():
-                k = int(np.argmax(singular))
+            bind = np.empty((len(joints), 4, 4))
+            k = kernels.invert_binds(np.ascontiguousarray(ibm[: len(joints)]), bind)
+            if k >= 0:
                 doc.fail(
                     f"/accessors/{ibm_index}", f"inverse bind matrix {k} (joint {joints[k]}) is singular"
                 )
-            bind = np.linalg.inv(ibm)
-            bind[:, 3] = (0.0, 0.0, 0.0, 1.0)
     return Skin(joints_arr, bind)
 
 
@@ -113,36 +112,52 @@ def build_rig(doc: Document, nodes: Nodes, animated: np.ndarray, skinned_nodes: 
     skinned[skinned_nodes] = True
     static_mesh = nodes.drawn & ~skinned & np.array([m is not None for m in nodes.mesh], dtype=bool)
     carriers = animated & nodes.with_ancestors(static_mesh)
-    is_bone = nodes.with_ancestors(is_joint | carriers)
+    bone_flags = nodes.with_ancestors(is_joint | carriers)
     # Exporters hang the joints under a node of their own (Blender's armature object); where that node,
     # and each above it, neither moves (identity) nor is animated, it is no bone: the round trip of
     # Blender's goblin keeps its 35 bones, as the SMD it came from has them
-    identity = np.all(np.abs(nodes.local - np.eye(4)) <= 1e-12, axis=(1, 2))
-    for i in nodes.order:  # parents first: only the top of the bone forest is pruned
-        p = nodes.parents[i]
-        if is_bone[i] and not is_joint[i] and not animated[i] and identity[i] and (p < 0 or not is_bone[p]):
+    kept = (is_joint | animated).tolist()
+    is_bone = bone_flags.tolist()
+    parents_of = nodes.parent_list
+    eye = np.eye(4)
+    for i in nodes.order:  # per node, parents first: only the top of the bone forest is pruned
+        p = parents_of[i]
+        if (
+            is_bone[i]
+            and not kept[i]
+            and (p < 0 or not is_bone[p])
+            and np.abs(nodes.local[i] - eye).max() <= 1e-12
+        ):
             is_bone[i] = False
-    if not is_bone.any():
+    bone_nodes = [i for i in nodes.order if is_bone[i]]
+    if not bone_nodes:
         return None
 
-    bone_nodes = [i for i in nodes.order if is_bone[i]]
-    bone_of_node = np.full(n, -1, dtype=np.int64)
-    bone_of_node[bone_nodes] = np.arange(len(bone_nodes))
-    bone_above = np.full(n, -1, dtype=np.int64)
-    for i in nodes.order:  # parents first
-        p = nodes.parents[i]
-        bone_above[i] = bone_of_node[i] if is_bone[i] else (bone_above[p] if p >= 0 else -1)
-
     b = len(bone_nodes)
-    parents = np.array([bone_of_node[nodes.parents[i]] if nodes.parents[i] >= 0 else -1 for i in bone_nodes])
+    bone_list = [-1] * n
+    for k, i in enumerate(bone_nodes):  # per bone
+        bone_list[i] = k
+    bone_of_node = np.array(bone_list, dtype=np.int64)
+    above = [-1] * n
+    for i in nodes.order:  # per node, parents first
+        p = parents_of[i]
+        above[i] = bone_list[i] if is_bone[i] else (above[p] if p >= 0 else -1)
+    bone_above = np.array(above, dtype=np.int64)
+
+    parent_list = [bone_list[parents_of[i]] if parents_of[i] >= 0 else -1 for i in bone_nodes]
+    parents = np.array(parent_list, dtype=np.int64)
     bind_world = np.empty((b, 4, 4))
-    for k, i in enumerate(bone_nodes):  # per bone, parents first
-        if i in joint_bind:
-            bind_world[k] = joint_bind[i]
-        elif parents[k] >= 0:
-            bind_world[k] = bind_world[parents[k]] @ nodes.local[i]
-        else:
-            bind_world[k] = nodes.local[i]
+    jointed = [k for k, i in enumerate(bone_nodes) if i in joint_bind]
+    if jointed:  # the joints' binds in one copy; the other bones (parents first) from them below
+        bind_world[jointed] = np.array([joint_bind[bone_nodes[k]] for k in jointed])
+    if len(jointed) < b:
+        for k, i in enumerate(bone_nodes):  # per bone that is no joint
+            if i in joint_bind:
+                continue
+            if parent_list[k] >= 0:
+                bind_world[k] = bind_world[parent_list[k]] @ nodes.local[i]
+            else:
+                bind_world[k] = nodes.local[i]
     names = [nodes.names[i] for i in bone_nodes]
 
     static_root = -1
@@ -190,16 +205,24 @@ def _merge_binds(doc: Document, s: int, skin: Skin, joint_bind: dict[int, np.nda
 def _skeleton(
     doc: Document, names: list[str], parents: np.ndarray, bind_world: np.ndarray, bone_nodes: list[int]
 ) -> Skeleton:
-    parent_world = np.where(
-        (parents >= 0)[:, None, None], bind_world[np.maximum(parents, 0)], np.eye(4)[None]
-    )
-    det = np.linalg.det(parent_world[:, :3, :3])
-    singular = ~(np.abs(det) > 1e-300)
-    if singular.any():
-        k = int(np.argmax(singular))
+    b = len(parents)
+    translations, rotation, scales = np.empty((b, 3)), np.empty((b, 3, 3)), np.empty((b, 3))
+    flags = np.empty(b, dtype=np.int64)
+    kernels.bind_locals(
+        parents, bind_world, POLAR_STEPS, POLAR_CONVERGED, POLAR_REACH, SHEAR_TOLERANCE,
+        translations, rotation, scales, flags,
+    )  # fmt: skip
+    if (flags == kernels.SINGULAR).any():
+        k = int(np.argmax(flags == kernels.SINGULAR))
         doc.fail(f"/nodes/{bone_nodes[int(parents[k])]}", "its bind pose is singular (a scale of 0)")
-    local = np.linalg.solve(parent_world, bind_world)  # inverse(parent bind world) · bind world
-    translations, rotation, scales, sheared = decompose(local)
+    sheared = flags == kernels.SHEARED
+    hard = flags == kernels.NEEDS_SVD
+    if hard.any():  # far from rotation x scale (a scale of 0, a shear): decomposed by the SVD
+        parent_world = np.where(
+            (parents >= 0)[:, None, None], bind_world[np.maximum(parents, 0)], np.eye(4)[None]
+        )[hard]
+        t, r, s, sh = decompose(np.linalg.inv(parent_world) @ bind_world[hard])
+        translations[hard], rotation[hard], scales[hard], sheared[hard] = t, r, s, sh
     if sheared.any():
         doc.warn_once(
             "bind-shear",

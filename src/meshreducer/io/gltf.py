@@ -31,14 +31,22 @@ for ``json.loads`` of the same JSON chunk; on the 898,752-triangle glb 8.9 ms ag
 not decode accessors either (strides, normalization, sparse: all still ours), so it would cost
 time and add nothing the reader needs.
 
-Speed (``python bench/gltf.py --runs 9``, best of 9, 2 cores shared with other jobs, load average
-4.8, 2026-12-17), against ``trimesh.load(path, force="mesh", process=False)`` in the same run: corpus
-goblin.glb 25.0 ms against 31.6 ms (1.26x; ours reads the skin and the 800-key animation too, trimesh
-the geometry only; the goal of 3x is not reached: what is left is the JSON itself, 0.7 ms, and about
-5 us of Python per node, channel and accessor); the 898,752-triangle glb 92 ms against 452 ms (4.9x).
-Where the time went and what helped: fresh memory (page faults, `_gltfpages`), one numpy call per
-animation track (`_gltfkernels`), field checks (each common case read with the fewest checks that make
-it safe, anything else field by field with its message).
+Speed (``python bench/gltf.py --runs 15``, best of 15, 2 cores shared with two other jobs, load
+average 3-4, 2026-12-17), against ``trimesh.load(path, force="mesh", process=False)`` in the same run:
+corpus goblin.glb 4.0 ms against 8.1 ms (2.02x; a second run 4.9 against 9.1, 1.87x); ours reads the
+skin and the 800-key animation too, trimesh the geometry only (its loader decodes every accessor,
+the animation's included, but makes no animation of them). The goal of 3x is not reached. In the same
+hour, alternating the reader before this round of work and this one (best of 40 reads each, 3 times):
+before 6.7-10.5 ms against 8.9-14.0 ms (1.32-1.33x), now 4.6-4.9 ms against 8.7-8.9 ms (1.80-1.89x).
+What is left (py-spy, 2,500 reads): the JSON 17 %, reading the file 7 %, the key kernels about 12 %,
+and numpy and Python calls spread over channels (17 %), nodes (9 %), skin (9 %) and mesh (8 %). The
+898,752-triangle glb: 24.9 ms against 170 ms (6.8x; a second run 28.2 against 282, 10.0x).
+Where the time went and what helped: fresh memory (page faults, `_gltfpages`); numba kernels
+(`_gltfkernels`) for the key copies, which check the keys as they copy them (finite, length, scales
+of 1) and normalise the rotations on the way, the node matrices and the bind pose; field checks: each
+common case read with the fewest checks that make it safe (a group's output accessors, the channels
+and the nodes each in one pass over all of them), anything else field by field with its message; one
+primitive's arrays taken as they are, not concatenated.
 """
 
 from __future__ import annotations
