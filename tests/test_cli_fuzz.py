@@ -129,4 +129,6 @@ def test_every_command_succeeds_or_fails_in_one_line(file, command):
         outputs = [folder / a for a in rest if a.startswith("out.")]
         for out in outputs:
             model = meshreducer.load(out)  # what we wrote reads back
-            assert model.mesh.triangle_count > 0
+            if model.mesh.triangle_count == 0:  # an SMD without triangles converts to an animation SMD
+                assert name == "convert" and out.suffix == ".smd", proc.stdout
+                assert model.animations and model.animations[0].frame_count >= 1

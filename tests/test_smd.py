@@ -195,6 +195,19 @@ def test_many_links_and_many_long_numbers(tmp_path):
     assert (m.mesh.normals == float(long)).all() and (m.mesh.uvs == float(long)).all()
 
 
+def test_more_links_than_the_first_buffer_holds(tmp_path):
+    # The scanner's first link buffer holds 4 per line of the file: 30 per vertex line outgrow it,
+    # and the file is scanned again with room for them.
+    links = " 30" + " 0 0.125 1 0.125 2 0.25" * 10
+    lines = [f"0 {i} 0 0 0 0 1 0 0" + links for i in range(9)]
+    text = source_file(*lines)
+    assert 4 * (text.count("\n") + 1) + 16 < 9 * 30
+    m = smd.read(put(tmp_path, text))
+    assert m.mesh.influences == 3 and m.mesh.vertex_count == 9
+    np.testing.assert_array_equal(m.mesh.bone_ids, np.tile([2, 0, 1], (9, 1)))
+    np.testing.assert_allclose(m.mesh.bone_weights, np.tile([0.5, 0.25, 0.25], (9, 1)), rtol=1e-15)
+
+
 def test_weld_key_includes_links_and_ignores_negative_zero(tmp_path):
     text = source_file(
         "0 0 0 0 0 0 1 0 0 1 1 1",

@@ -168,6 +168,28 @@ SHEARED = 4  # bind_locals: T · R · S does not rebuild the local matrix
 
 
 @jit
+def _inverse3(m, out):
+    """out[:3, :3] = the inverse of m's 3x3 part, by cofactors; returns its determinant (out is left
+    as it was when that is 0; the caller judges how near singular is too near)."""
+    c00 = m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1]
+    c01 = m[1, 2] * m[2, 0] - m[1, 0] * m[2, 2]
+    c02 = m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]
+    det = m[0, 0] * c00 + m[0, 1] * c01 + m[0, 2] * c02
+    if det == 0.0:
+        return det
+    out[0, 0] = c00 / det
+    out[1, 0] = c01 / det
+    out[2, 0] = c02 / det
+    out[0, 1] = (m[0, 2] * m[2, 1] - m[0, 1] * m[2, 2]) / det
+    out[1, 1] = (m[0, 0] * m[2, 2] - m[0, 2] * m[2, 0]) / det
+    out[2, 1] = (m[0, 1] * m[2, 0] - m[0, 0] * m[2, 1]) / det
+    out[0, 2] = (m[0, 1] * m[1, 2] - m[0, 2] * m[1, 1]) / det
+    out[1, 2] = (m[0, 2] * m[1, 0] - m[0, 0] * m[1, 2]) / det
+    out[2, 2] = (m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]) / det
+    return det
+
+
+@jit
 def bind_locals(parents, world, steps, converged, reach, shear, translations, rotations, scales, flags):
     """Each bone's local bind matrix inverse(parent's world) · world (world (B, 4, 4) affine, roots:
     world itself) as translation, rotation matrix and scales, as `_gltfnodes.decompose` makes them:
@@ -190,22 +212,9 @@ def bind_locals(parents, world, steps, converged, reach, shear, translations, ro
         else:
             m = world[p]
             # inverse of the affine parent: the 3x3 part by cofactors, then -inverse · translation
-            c00 = m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1]
-            c01 = m[1, 2] * m[2, 0] - m[1, 0] * m[2, 2]
-            c02 = m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]
-            det = m[0, 0] * c00 + m[0, 1] * c01 + m[0, 2] * c02
-            if not abs(det) > 1e-300:
+            if not abs(_inverse3(m, inv)) > 1e-300:
                 flags[k] = SINGULAR
                 continue
-            inv[0, 0] = c00 / det
-            inv[1, 0] = c01 / det
-            inv[2, 0] = c02 / det
-            inv[0, 1] = (m[0, 2] * m[2, 1] - m[0, 1] * m[2, 2]) / det
-            inv[1, 1] = (m[0, 0] * m[2, 2] - m[0, 2] * m[2, 0]) / det
-            inv[2, 1] = (m[0, 1] * m[2, 0] - m[0, 0] * m[2, 1]) / det
-            inv[0, 2] = (m[0, 1] * m[1, 2] - m[0, 2] * m[1, 1]) / det
-            inv[1, 2] = (m[0, 2] * m[1, 0] - m[0, 0] * m[1, 2]) / det
-            inv[2, 2] = (m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]) / det
             w = world[k]
             for i in range(3):
                 for j in range(4):
@@ -276,26 +285,14 @@ def invert_binds(ibm, bind):
     (|det| <= 1e-12 max|a|³), else -1. One pass instead of a batched determinant, inverse and checks."""
     for j in range(ibm.shape[0]):
         m = ibm[j]
-        c00 = m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1]
-        c01 = m[1, 2] * m[2, 0] - m[1, 0] * m[2, 2]
-        c02 = m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]
-        det = m[0, 0] * c00 + m[0, 1] * c01 + m[0, 2] * c02
+        out = bind[j]
+        det = _inverse3(m, out)
         size = 0.0
         for r in range(3):
             for c in range(3):
                 size = max(size, abs(m[r, c]))
         if not abs(det) > 1e-12 * size**3:
             return j
-        out = bind[j]
-        out[0, 0] = c00 / det
-        out[1, 0] = c01 / det
-        out[2, 0] = c02 / det
-        out[0, 1] = (m[0, 2] * m[2, 1] - m[0, 1] * m[2, 2]) / det
-        out[1, 1] = (m[0, 0] * m[2, 2] - m[0, 2] * m[2, 0]) / det
-        out[2, 1] = (m[0, 1] * m[2, 0] - m[0, 0] * m[2, 1]) / det
-        out[0, 2] = (m[0, 1] * m[1, 2] - m[0, 2] * m[1, 1]) / det
-        out[1, 2] = (m[0, 2] * m[1, 0] - m[0, 0] * m[1, 2]) / det
-        out[2, 2] = (m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]) / det
         for r in range(3):
             out[r, 3] = -(out[r, 0] * m[0, 3] + out[r, 1] * m[1, 3] + out[r, 2] * m[2, 3])
             out[3, r] = 0.0

@@ -16,6 +16,7 @@ corpus SMDs (their numbers have at most 9 digits), and one rule instead of two.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from .._jit import jit
@@ -196,3 +197,137 @@ def int_token(buf, i, e):
     while j < e and buf[j] > 32:
         j += 1
     return 0, j, False
+
+
+# ----------------------------------------------------------------------------------------------------
+# Eight bytes at a time (SWAR: SIMD within a register). A byte loop pays a mispredicted branch where
+# each token ends, as token lengths vary; these read a number's bytes as 64-bit words and find its
+# end, its point and its digits with bit operations instead (the digit conversion is the one of
+# Lemire's fast_float, "Number parsing at a gigabyte per second", 2021). Words are little-endian:
+# the byte at the lowest address is the lowest byte, so a number's first digit is its lowest byte.
+
+_ONES = np.uint64(0x0101010101010101)
+_HIGH = np.uint64(0x8080808080808080)
+_LOW7 = np.uint64(0x7F7F7F7F7F7F7F7F)
+_DOTS = np.uint64(0x2E2E2E2E2E2E2E2E)
+_U3 = np.uint64(3)
+# _BELOW[k]: the k lowest bytes of a word set (k = 0..8)
+_BELOW = np.array([(1 << (8 * k)) - 1 for k in range(9)], dtype=np.uint64)
+INT_POW10 = np.array([10**k for k in range(19)], dtype=np.int64)
+
+
+def _load8_python(buf, i):
+    return np.uint64(int.from_bytes(bytes(buf[i : i + 8]), "little"))
+
+
+def _ctz_python(x):
+    x = int(x)
+    return np.uint64(64 if x == 0 else (x & -x).bit_length() - 1)
+
+
+def _make_load8():
+    from llvmlite import ir
+    from numba import types
+    from numba.core import cgutils
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def load8(typingctx, array, index):
+        """The 8 bytes buf[index:index + 8] of a uint8 array as one little-endian uint64 (an unaligned
+        load; the caller keeps index + 8 within the array)."""
+        if not isinstance(array, types.Array) or not isinstance(index, types.Integer):
+            return None
+
+        def codegen(context, builder, signature, args):
+            view = context.make_array(signature.args[0])(context, builder, args[0])
+            i = context.cast(builder, args[1], signature.args[1], types.intp)
+            pointer = cgutils.get_item_pointer(
+                context, builder, signature.args[0], view, [i], wraparound=False
+            )
+            word = builder.bitcast(pointer, ir.IntType(64).as_pointer())
+            return builder.load(word, align=1)
+
+        return types.uint64(array, index), codegen
+
+    return load8
+
+
+if numba.config.DISABLE_JIT:
+    load8, ctz = _load8_python, _ctz_python
+else:
+    from numba.cpython.unsafe.numbers import trailing_zeros as ctz
+
+    load8 = _make_load8()
+
+
+@jit(inline="always")
+def _first_blank(w):
+    """Index (0..8, 8 for none) of the first byte <= 32 of word w."""
+    x = w & _LOW7
+    # 0xA0 - x has its high bit set exactly where x <= 0x20 (no borrow: x < 0x80); bytes >= 0x80 are not
+    return np.int64(ctz((np.uint64(0xA0A0A0A0A0A0A0A0) - x) & ~w & _HIGH) >> _U3)
+
+
+@jit(inline="always")
+def _first_dot(w):
+    """Index (0..8, 8 for none) of the first '.' of word w."""
+    y = w ^ _DOTS
+    # a byte of y is zero exactly where w holds '.': (y & 0x7F) + 0x7F carries into the high bit
+    # unless that is so, without carrying into the next byte
+    return np.int64(ctz(~(((y & _LOW7) + _LOW7) | y | _LOW7)) >> _U3)
+
+
+@jit(inline="always")
+def _not_digits(w):
+    """The high bit of every byte of w that is not an ASCII digit."""
+    x = w & _LOW7
+    over = (x + np.uint64(0x4646464646464646)) & _HIGH  # x >= 0x3A ('9' + 1)
+    under = (np.uint64(0xAFAFAFAFAFAFAFAF) - x) & _HIGH  # x <= 0x2F ('0' - 1)
+    return over | under | (w & _HIGH)
+
+
+@jit(inline="always")
+def _eight_digits(w):
+    """The value of a word of 8 digit bytes (zero bytes count as the digit 0), first byte first."""
+    w = (w & np.uint64(0x0F0F0F0F0F0F0F0F)) * np.uint64(2561) >> np.uint64(8)
+    w = (w & np.uint64(0x00FF00FF00FF00FF)) * np.uint64(6553601) >> np.uint64(16)
+    return np.int64((w & np.uint64(0x0000FFFF0000FFFF)) * np.uint64(42949672960001) >> np.uint64(32))
+
+
+@jit(inline="always")
+def swar_decimal(buf, i, e):
+    """A short decimal from i: [sign] up to 8 digits [. up to 8 digits], ending at a byte <= 32 at
+    most at e. (negative, integer part, fraction digits as an integer, fraction length (-1 without a
+    point), token end, ok); not ok for any other token (or one within 16 bytes of either end of buf): the caller parses it
+    byte by byte."""
+    n = buf.shape[0]
+    j = i
+    c = buf[j]
+    negative = c == 45
+    if negative or c == 43:
+        j += 1
+    if j < 8 or j + 17 > n:
+        return False, 0, 0, 0, i, False
+    w0 = load8(buf, j)
+    w1 = load8(buf, j + 8)
+    length = _first_blank(w0)
+    if length == 8:
+        length = 8 + _first_blank(w1)
+    dot = _first_dot(w0)
+    if dot == 8:
+        dot = 8 + _first_dot(w1)
+    if dot > length:
+        dot = length
+    fraction = length - dot - 1 if dot < length else 0
+    te = j + length
+    if length == 0 or length == 16 or dot > 8 or fraction > 8 or (dot == 0 and fraction == 0) or te > e:
+        return False, 0, 0, 0, te, False
+    # The integer part: the `dot` bytes before the point are the top bytes of the word ending there.
+    wi = load8(buf, j + dot - 8)
+    keep = ~_BELOW[8 - dot]
+    wf = load8(buf, j + dot + 1) & _BELOW[fraction]
+    if (_not_digits(wi) & keep) | (_not_digits(wf) & _BELOW[fraction] & _HIGH):
+        return False, 0, 0, 0, te, False
+    whole = _eight_digits(wi & keep)
+    part = _eight_digits(wf << np.uint64(8 * (8 - fraction))) if fraction else 0
+    return negative, whole, part, (fraction if dot < length else -1), te, True

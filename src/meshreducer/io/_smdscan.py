@@ -1,8 +1,8 @@
 """The numba kernel that reads the text of an SMD file: one pass over its lines, as a state machine.
 
-`scan(path, data)` splits the bytes into lines (`line_starts`, numpy), then `_scan` walks them: the
+`scan(path, data)` allocates the outputs, then `_scan` walks the lines (finding their ends itself): the
 state says what the next non-blank line may be. The vertex and skeleton bone lines (nearly all lines)
-are parsed in the driver's loop itself; every other kind of line has a step of its own (`_link_list`,
+are parsed in the driver's loop itself; every other kind of line has a step of its own (
 `_time_line`, `_node_line`, `_material_line`, `_block_start`, `_version_line`). Everything is parsed
 in place into flat arrays allocated up front. The result is a `Scan`: those arrays trimmed to what
 was found, or the first error as a code, a line and two arguments (`smd._raise` words them).
@@ -19,7 +19,17 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import jit
-from ._numbers import EXACT, INEXACT, float_token, int_token, parse_int
+from ._numbers import (
+    EXACT,
+    EXACT_INTEGER,
+    INEXACT,
+    INT_POW10,
+    POW10,
+    float_token,
+    int_token,
+    parse_int,
+    swar_decimal,
+)
 
 # Scanner states: what the next non-blank line may be.
 BEFORE_VERSION = 0  # nothing read yet: it must be `version 1`
@@ -45,6 +55,7 @@ E_LINK_COUNT = 10  # arg: link count, arg2: numbers after it
 E_NO_TIME = 11
 E_BAD_NAME = 12
 E_NEGATIVE_WEIGHT = 13  # arg, arg2: byte span of the weight
+E_ROOM = 14  # the link arrays were too small (never seen by `smd`: `scan` scans again with room)
 
 BLOCK_NAMES = {
     NODES: "nodes",
@@ -124,13 +135,20 @@ def decode(raw: bytes) -> str:
 def scan(path: Path, data: bytes) -> Scan:
     """Scan the bytes of an SMD (see `smd._read_bytes`)."""
     buf = np.frombuffer(data, dtype=np.uint8)
-    starts, bad, comments = line_starts(data, buf)
-    # A link is two numbers, and numbers are separated by blanks: half the blanks bound the links.
-    link_cap = (np.count_nonzero(buf <= 32) - (len(starts) - 2)) // 2 + 1
-    status, counts, nodes, skeleton, times, mat_span, triangles, vertices, links, redo = _scan(
-        buf, starts, bad, comments, link_cap
-    )
-    nn, ns, nt, nm, ntri, nv, nl = (int(c) for c in counts)
+    n = len(buf)
+    # Output rows, allocated here (the kernel runs without reference counting, so allocates nothing):
+    # one per line, and links for 4 per line. A file with more (the kernel says E_ROOM) is scanned
+    # again with room for the most links its bytes can hold (4 bytes each). Rows for every line cost
+    # a count of them, but the arrays sized by the file's bytes instead (a vertex line holds at least 18)
+    # made the goblin reference's scan 20% slower (4.9 against 4.1 ms, thread CPU time, median of 60
+    # alternating in one process, 2-core machine): fresh pages to fault in.
+    lines = int(np.count_nonzero(buf == 10)) + 1
+    comments = b"/" in data or b"#" in data
+    out = _scan_into(buf, comments, _rows(lines, 4 * lines + 16))
+    if out[0][0] == E_ROOM:
+        out = _scan_into(buf, comments, _rows(lines, n // 4 + 2))
+    status, nodes, skeleton, times, mat_span, triangles, vertices, links, redo = out
+    nn, ns, nt, nm, ntri, nv, nl, nr = (int(c) for c in status[7:15])
     return Scan(
         path,
         data,
@@ -144,38 +162,55 @@ def scan(path: Path, data: bytes) -> Scan:
         *(a[:ntri] for a in triangles),
         *(a[:nv] for a in vertices),
         *(a[:nl] for a in links),
-        redo,
+        redo[:nr],
     )
 
 
-def line_starts(data: bytes, buf: np.ndarray) -> tuple[np.ndarray, int, bool]:
-    """Offsets where lines start (plus len + 1 as a sentinel), the offset of the first control byte
-    that no text file holds (-1 when there is none), and whether a comment ('/' or '#') may occur.
-    A few vectorised numpy passes: faster than one scalar loop doing it all."""
-    newlines = np.flatnonzero(buf == 10)
-    starts = np.empty(len(newlines) + 2, np.int64)
-    starts[0] = 0
-    starts[1:-1] = newlines + 1
-    starts[-1] = len(buf) + 1
-    bad = -1
-    if ((buf - np.uint8(14)) < 18).any() or (buf < 9).any():  # bytes 14..31 (wrapping), or 0..8
-        bad = int(np.flatnonzero((buf < 32) & ((buf - np.uint8(9)) > 4))[0])  # below 9 wraps around
-    return starts, bad, b"/" in data or b"#" in data
+def _rows(lines: int, link: int) -> tuple:
+    """Empty output arrays of the kernel: `lines` rows for each kind of line, `link` for links."""
+    i8, f8 = np.int64, np.float64
+    return (
+        (np.empty(lines, i8), np.empty(lines, i8), np.empty((lines, 2), i8), np.empty(lines, i8)),
+        (
+            np.empty(lines, i8),
+            np.empty(lines, i8),
+            np.empty((lines, 3), f8),
+            np.empty((lines, 3), f8),
+            np.empty(lines, i8),
+        ),
+        (np.empty(lines, i8), np.empty(lines, i8)),
+        np.empty((lines, 2), i8),
+        (np.empty(lines, i8), np.empty(lines, i8)),
+        (np.empty(lines, i8), np.empty((lines, 8), f8), np.empty(lines, i8), np.empty(lines, i8)),
+        (np.empty(link, i8), np.empty(link, f8)),
+        np.empty((lines, 4), i8),
+    )
+
+
+def _scan_into(buf: np.ndarray, comments: bool, rows: tuple) -> tuple:
+    status = np.zeros(15, np.int64)
+    _scan(buf, comments, status, *rows)
+    return (status, *rows)
 
 
 # ----------------------------------------------------------------------------------------------------
-# The lexer. The small helpers of the hot loop are inlined at numba's level ("always"): measured 10%
-# faster on the 800-frame animation than leaving it to LLVM.
+# The lexer. Only the tiny helpers of the hot loop are inlined at numba's level ("always"); calls
+# between separately compiled kernels stay calls (LLVM does not inline them).
 
 
-@jit(inline="always")
+# Kernels without reference counting (see `_scan`).
+_local = jit(_nrt=False)
+_inline = jit(inline="always")
+
+
+@_inline
 def _is_space(c):
     # Space, tab, CR, VT, FF: inside a line every byte below 33 is one of them, because a line
-    # holding any other control byte is refused before it is parsed (see `line_starts`).
+    # holding any other control byte is refused before it is parsed (see `_scan`).
     return c <= 32
 
 
-@jit
+@_local
 def _content_end(buf, s, e):
     """End of a line's content with any comment cut off."""
     in_quote = False
@@ -193,21 +228,21 @@ def _content_end(buf, s, e):
     return e
 
 
-@jit(inline="always")
+@_inline
 def _skip_space(buf, i, e):
     while i < e and _is_space(buf[i]):
         i += 1
     return i
 
 
-@jit(inline="always")
+@_inline
 def _token_end(buf, i, e):
     while i < e and not _is_space(buf[i]):
         i += 1
     return i
 
 
-@jit
+@_local
 def _word_is(buf, s, e, kw):
     """Token [s, e) equals keyword kw, case-insensitively."""
     if e - s != kw.shape[0]:
@@ -221,17 +256,23 @@ def _word_is(buf, s, e, kw):
     return True
 
 
-@jit(inline="always")
-def _number(buf, i, e):
-    """(value, token end, status) of a number: `float_token`'s, where a value that overflowed is
-    MALFORMED, as an SMD may hold no infinity."""
+@_local
+def _slow_number(buf, i, e):
+    """(value, token end, status) of a number `swar_decimal` did not take: `float_token`'s, where a
+    value that overflowed is MALFORMED, as an SMD may hold no infinity. A call: rare."""
     v, te, status = float_token(buf, i, e)
     if status == INEXACT and not np.isfinite(v):
         status = -1
     return v, te, status
 
 
-@jit(inline="always")
+@_local
+def _slow_integer(buf, i, e):
+    """`int_token`'s (value, token end, ok) of an integer `swar_decimal` did not take."""
+    return int_token(buf, i, e)
+
+
+@_local
 def _mark_redo(redo, nr, kind, row, s, ce):
     """List the line [s, ce) (row `row` of its kind) for an exact re-read, once; the new count."""
     if nr > 0 and redo[nr - 1, 2] == s:
@@ -247,45 +288,12 @@ def _mark_redo(redo, nr, kind, row, s, ce):
 # One step per kind of line: each parses the line [s, ce) (content without comment or blanks around)
 # and returns an error code (with its two arguments) first, where it can fail.
 
-# Steps are inlined at numba's level. Measured on this 2-core machine, alternating with the former
-# single-function kernel (thread CPU time, medians): the vertex and bone lines written as steps too
-# (inlined) made the goblin animation's scan 15-19% slower and its reference's 4-13%: numba takes and
-# drops a reference count for every array an inlined function is passed (the kernel's IR had 55
-# NRT_incref calls instead of 11), once per line. As separately compiled kernels they were slower still
-# (+9% animation, +31% reference read) and compiled in 36 s instead of 24 s. So those two stay in the
-# loop, and only the rarer kinds of line (and a vertex line's link list) are steps.
-_step = jit(inline="always")
-
-
-@_step
-def _link_list(buf, i, ce, s, c, nv, nl, nr, l_bone, l_weight, redo):
-    """The ``bone weight`` pairs after a link count c (from i) of the vertex line at s (row nv): into
-    `l_bone`/`l_weight` from row nl. (code, arg, arg2, redo count)."""
-    got = 0  # numbers after the count
-    while i < ce:
-        if got % 2 == 0:
-            b, te, ok = int_token(buf, i, ce)
-            if not ok:
-                return E_INTEGER, i, te, nr
-            if got // 2 < c:
-                if nl + got // 2 >= l_bone.shape[0]:  # cannot happen: the capacity is an upper bound
-                    return E_LINK_COUNT, c, got, nr
-                l_bone[nl + got // 2] = b
-        else:
-            w, te, status = _number(buf, i, ce)
-            if status != EXACT and status != INEXACT:
-                return E_NUMBER, i, te, nr
-            if w < 0.0:
-                return E_NEGATIVE_WEIGHT, i, te, nr
-            if got // 2 < c:
-                l_weight[nl + got // 2] = w
-            if status == INEXACT:
-                nr = _mark_redo(redo, nr, REDO_VERTEX, nv, s, ce)
-        got += 1
-        i = _skip_space(buf, te, ce)
-    if c < 0 or got != 2 * c:
-        return E_LINK_COUNT, c, got, nr
-    return E_OK, 0, 0, nr
+# Steps are separate kernels (calls), no longer inlined: the driver runs without reference counting,
+# which is what inlining had saved (numba took and dropped a reference to every array passed, once per
+# line), and each inlined copy is typed anew on the first compile. First compile of the scanner with
+# the vertex and bone lines read in one loop and only the tiny helpers inlined: 15.0-15.7 s process CPU,
+# against 21-22 s before (empty NUMBA_CACHE_DIR, this 2-core machine, loaded by other jobs).
+_step = _local
 
 
 @_step
@@ -400,48 +408,27 @@ def _version_line(buf, s, t0e, nxt, ce):
 # The driver
 
 
-@jit
-def _scan(buf, starts, bad, comments, link_cap):
-    """Parse a whole SMD held in `buf` (uint8) into flat arrays (see `Scan`); `starts`, `bad`,
-    `comments`: see `line_starts`; `link_cap` bounds the number of links.
+@jit(_nrt=False)
+def _scan(buf, comments, status, nodes, skeleton, times, mat_span, triangles, vertices, links, redo):
+    """Parse a whole SMD held in `buf` (uint8) into the flat arrays given (see `Scan` and `_rows`);
+    `comments`: whether a comment ('/' or '#') may occur. `status` receives the error's code, line and
+    arguments, the version, the first vertexanimation line, whether a skeleton block was read, and
+    the rows filled of each output (see `scan`); the code is E_ROOM when an output was too small.
 
-    Every output array is allocated up front at a size it cannot outgrow: an array reassigned inside
-    the line loop (to grow it) makes LLVM reload it on every access and halves the speed.
+    Compiled without reference counting: numba takes and drops a reference to every array passed to
+    an inlined step, atomically, once per line. The outputs are therefore allocated by the caller, at
+    sizes the kernel checks before each row.
     """
-    lines = starts.shape[0] - 1
-    nodes = (
-        np.empty(lines, np.int64),
-        np.empty(lines, np.int64),
-        np.empty((lines, 2), np.int64),
-        np.empty(lines, np.int64),
-    )
-    skeleton = (
-        np.empty(lines, np.int64),
-        np.empty(lines, np.int64),
-        np.empty((lines, 3), np.float64),
-        np.empty((lines, 3), np.float64),
-        np.empty(lines, np.int64),
-    )
-    time_val = np.empty(lines, np.int64)
-    time_line = np.empty(lines, np.int64)
-    mat_span = np.empty((lines, 2), np.int64)
-    tri_mat = np.empty(lines, np.int64)
-    tri_line = np.empty(lines, np.int64)
-    vertices = (
-        np.empty(lines, np.int64),
-        np.empty((lines, 8), np.float64),
-        np.empty(lines, np.int64),
-        np.empty(lines, np.int64),
-    )
-    links = (np.empty(link_cap, np.int64), np.empty(link_cap, np.float64))
-    redo = np.empty((lines, 4), np.int64)  # rare: numbers of over 18 digits or with large exponents
-    times = (time_val, time_line)
-    triangles = (tri_mat, tri_line)
+    n = buf.shape[0]
+    node_id = nodes[0]
     v_parent, v_val, v_nlinks, v_line = vertices
     l_bone, l_weight = links
     sk_time, sk_bone, sk_t, sk_r, sk_line = skeleton
-    # status: code, line, arg, arg2, version, first vertexanimation line, has_skeleton
-    status = np.zeros(7, np.int64)
+    time_val, time_line = times
+    tri_mat, tri_line = triangles
+    cap_node, cap_bone, cap_time = node_id.shape[0], sk_time.shape[0], time_val.shape[0]
+    cap_tri, cap_vertex, cap_redo = tri_mat.shape[0], v_parent.shape[0], redo.shape[0]
+    cap_link = l_bone.shape[0]
     nn = ns = nt = nm = ntri = nv = nl = nr = 0  # rows filled (nodes, bone lines, times, ...; see `Scan`)
     cur_time = 0
     have_time = False
@@ -452,14 +439,22 @@ def _scan(buf, starts, bad, comments, link_cap):
     code = E_OK
     arg = arg2 = 0
     line = 0
-    bad_line = lines + 1
-    if bad >= 0:
-        bad_line = np.searchsorted(starts, bad, side="right")
-    while line < lines and code == E_OK:
-        pos = starts[line]
-        e = starts[line + 1] - 1
+    nxt_line = 0  # where the next line starts; n + 1 after the last one
+    while nxt_line <= n and code == E_OK:
+        pos = nxt_line
+        # The line's end, refusing the control bytes no text file holds (all but tab, LF, VT, FF, CR).
+        e = pos
+        binary = False
+        while e < n:
+            c = buf[e]
+            if c < 32:
+                if c == 10:
+                    break
+                binary |= c < 9 or c > 13
+            e += 1
+        nxt_line = e + 1
         line += 1
-        if line == bad_line:
+        if binary:
             code = E_BINARY
             break
         ce = _content_end(buf, pos, e) if comments else e
@@ -469,83 +464,99 @@ def _scan(buf, starts, bad, comments, link_cap):
         # Vertex and skeleton lines (nearly every line) start with a number: parse them straight away.
         c0 = buf[s]
         numeric = 48 <= c0 <= 57 or c0 == 45 or c0 == 43
-        if state == VERTEX and numeric:
-            # parent x y z nx ny nz u v [count bone weight ...]
-            p, te, ok = int_token(buf, s, ce)
-            if not ok:
-                code, arg, arg2 = E_INTEGER, s, te
+        if (state == VERTEX or state == SKELETON) and numeric:  # noqa: SIM109 - two compares in numba
+            # A vertex line: parent x y z nx ny nz u v [count bone weight ...]; or a skeleton bone
+            # line: id tx ty tz rx ry rz. Token t of either is read in one loop with one inlined copy
+            # of the number parser (each inlined copy costs seconds of first compile).
+            vertex = state == VERTEX
+            if not vertex and not have_time:
+                code = E_NO_TIME
                 break
-            i = _skip_space(buf, te, ce)
-            k = 0
-            while k < 8 and i < ce:
-                v, te, parsed = _number(buf, i, ce)
-                if parsed != EXACT and parsed != INEXACT:
-                    code, arg, arg2 = E_NUMBER, i, te
-                    break
-                if parsed == INEXACT:
-                    nr = _mark_redo(redo, nr, REDO_VERTEX, nv, s, ce)
-                v_val[nv, k] = v
-                k += 1
+            if (nv == cap_vertex if vertex else ns == cap_bone) or nr == cap_redo:
+                code = E_ROOM
+                break
+            kind = REDO_VERTEX if vertex else REDO_BONE
+            row = nv if vertex else ns
+            first = 0  # the parent or bone id
+            count = 0  # the link count
+            t = 0
+            i = s
+            while i < ce:
+                if not vertex and t >= 7:  # more than 7 fields: counted for the error, not read
+                    te = _token_end(buf, i, ce)
+                else:
+                    negative, whole, part, fraction, te, ok = swar_decimal(buf, i, ce)
+                    if t == 0 or (vertex and (t == 9 or (t >= 10 and t % 2 == 0))):  # id, count, link bone
+                        if ok and fraction < 0:
+                            iv = -whole if negative else whole
+                        else:
+                            iv, te, ok = _slow_integer(buf, i, ce)
+                            if not ok:
+                                code, arg, arg2 = E_INTEGER, i, te
+                                break
+                        if t == 0:
+                            first = iv
+                        elif t == 9:
+                            count = iv
+                        elif (t - 10) // 2 < count:
+                            if nl + (t - 10) // 2 >= cap_link:
+                                code = E_ROOM
+                                break
+                            l_bone[nl + (t - 10) // 2] = iv
+                    else:
+                        parsed = EXACT
+                        mantissa = whole * INT_POW10[max(fraction, 0)] + part
+                        if ok and mantissa <= EXACT_INTEGER:
+                            v = float(mantissa) / POW10[max(fraction, 0)]
+                            v = -v if negative else v
+                        else:
+                            v, te, parsed = _slow_number(buf, i, ce)
+                            if parsed != EXACT and parsed != INEXACT:
+                                code, arg, arg2 = E_NUMBER, i, te
+                                break
+                        if not vertex:
+                            if t <= 3:
+                                sk_t[ns, t - 1] = v
+                            else:
+                                sk_r[ns, t - 4] = v
+                        elif t <= 8:
+                            v_val[nv, t - 1] = v
+                        else:  # a link weight
+                            if v < 0.0:
+                                code, arg, arg2 = E_NEGATIVE_WEIGHT, i, te
+                                break
+                            if (t - 11) // 2 < count:
+                                l_weight[nl + (t - 11) // 2] = v
+                        if parsed == INEXACT:
+                            nr = _mark_redo(redo, nr, kind, row, s, ce)
+                t += 1
                 i = _skip_space(buf, te, ce)
-            if code == E_OK and k < 8:
-                code, arg, arg2 = E_FIELDS, k + 1, 9
             if code != E_OK:
                 break
-            v_parent[nv] = p
+            if not vertex:
+                if t != 7:
+                    code, arg, arg2 = E_FIELDS, t, 7
+                    break
+                sk_time[ns] = cur_time
+                sk_bone[ns] = first
+                sk_line[ns] = line
+                ns += 1
+                continue
+            if t < 9:
+                code, arg, arg2 = E_FIELDS, t, 9
+                break
+            if t > 9 and (count < 0 or t - 10 != 2 * count):
+                code, arg, arg2 = E_LINK_COUNT, count, t - 10
+                break
+            v_parent[nv] = first
             v_line[nv] = line
-            v_nlinks[nv] = -1
-            if i < ce:  # a link list (Source)
-                c, te, ok = int_token(buf, i, ce)
-                if not ok:
-                    code, arg, arg2 = E_INTEGER, i, te
-                    break
-                code, arg, arg2, nr = _link_list(
-                    buf, _skip_space(buf, te, ce), ce, s, c, nv, nl, nr, l_bone, l_weight, redo
-                )
-                if code != E_OK:
-                    break
-                v_nlinks[nv] = c
-                nl += c
+            v_nlinks[nv] = count if t > 9 else -1
+            if t > 9:
+                nl += count
             nv += 1
             corner += 1
             if corner == 3:
                 state = MATERIAL
-            continue
-        if state == SKELETON and numeric:
-            # id tx ty tz rx ry rz
-            if not have_time:
-                code = E_NO_TIME
-                break
-            bid, te, ok = int_token(buf, s, ce)
-            if not ok:
-                code, arg, arg2 = E_INTEGER, s, te
-                break
-            i = _skip_space(buf, te, ce)
-            k = 0
-            while i < ce:
-                if k < 6:
-                    v, te, parsed = _number(buf, i, ce)
-                    if parsed != EXACT and parsed != INEXACT:
-                        code, arg, arg2 = E_NUMBER, i, te
-                        break
-                    if k < 3:
-                        sk_t[ns, k] = v
-                    else:
-                        sk_r[ns, k - 3] = v
-                    if parsed == INEXACT:
-                        nr = _mark_redo(redo, nr, REDO_BONE, ns, s, ce)
-                else:
-                    te = _token_end(buf, i, ce)
-                k += 1
-                i = _skip_space(buf, te, ce)
-            if code == E_OK and k != 6:
-                code, arg, arg2 = E_FIELDS, k + 1, 7
-            if code != E_OK:
-                break
-            sk_time[ns] = cur_time
-            sk_bone[ns] = bid
-            sk_line[ns] = line
-            ns += 1
             continue
         t0e = _token_end(buf, s, ce)
         nxt = _skip_space(buf, t0e, ce)
@@ -573,6 +584,9 @@ def _scan(buf, starts, bad, comments, link_cap):
             if single and _word_is(buf, s, t0e, _KW_END):
                 state = TOP
                 continue
+            if ntri == cap_tri:
+                code = E_ROOM
+                break
             last_mat = _material_line(buf, s, ce, nm, last_mat, mat_span)
             if last_mat == nm:
                 nm += 1
@@ -589,11 +603,17 @@ def _scan(buf, starts, bad, comments, link_cap):
             if single and _word_is(buf, s, t0e, _KW_END):
                 state = TOP
                 continue
+            if nn == cap_node:
+                code = E_ROOM
+                break
             code, arg, arg2 = _node_line(buf, s, t0e, nxt, ce, line, nn, nodes)
             nn += 1
         elif single and _word_is(buf, s, t0e, _KW_END):  # SKELETON, a line not starting with a number
             state = TOP
         elif _word_is(buf, s, t0e, _KW_TIME):
+            if nt == cap_time:
+                code = E_ROOM
+                break
             code, arg, arg2, cur_time = _time_line(buf, nxt, ce)
             have_time = True
             time_val[nt] = cur_time
@@ -614,16 +634,11 @@ def _scan(buf, starts, bad, comments, link_cap):
     status[1] = line
     status[2] = arg
     status[3] = arg2
-    counts = np.array([nn, ns, nt, nm, ntri, nv, nl])
-    return (
-        status,
-        counts,
-        nodes,
-        skeleton,
-        times,
-        mat_span,
-        triangles,
-        vertices,
-        links,
-        redo[:nr],
-    )
+    status[7] = nn
+    status[8] = ns
+    status[9] = nt
+    status[10] = nm
+    status[11] = ntri
+    status[12] = nv
+    status[13] = nl
+    status[14] = nr
