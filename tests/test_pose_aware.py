@@ -59,7 +59,8 @@ def test_the_pose_aware_lod_keeps_the_elbow_and_the_bind_only_one_does_not():
     model = bending_cylinder()
     bind, bind_info = simplify_with_info(model, ratio=0.1, poses=None)
     aware, aware_info = simplify_with_info(model, ratio=0.1)  # "auto": the model has an animation
-    assert bind.mesh.triangle_count == aware.mesh.triangle_count == 128
+    target = bind_info["target"]  # the same count, within the 2 triangles simplify promises
+    assert abs(bind.mesh.triangle_count - target) <= 2 and abs(aware.mesh.triangle_count - target) <= 2
     assert bind_info["poses"] == [] and aware_info["poses"] == [("bend", 1.0)]
     # in the bind pose the tube is straight, so nothing keeps rings at the elbow; bent, they are needed
     assert elbow_vertices(aware) >= 2 * 16

@@ -66,7 +66,8 @@ def rank_span(
     `counters` and candidate arrays). Candidates come in vertex order."""
     pos, tri_pos, tri_alive = mesh[0], mesh[1], mesh[3]
     vfirst, vcount, adj = adjacency
-    q, _, _, _, use_attr, normalize = quadrics
+    q, _, _, _, use_attr, normalize, skin = quadrics
+    plain = not use_attr and skin[0].shape[0] == 0  # no attributes, no poses: rank_cost is the cost
     kind, _, stamp = vertices
     hkey, ea, eb, esa, esb = candidates
     for v in range(lo, hi):
@@ -90,7 +91,7 @@ def rank_span(
                         continue  # both ends changed: x's turn does this edge
                 elif x < v:
                     continue  # x's turn did it
-                if not use_attr and (kind[v] == MANIFOLD or kind[x] == MANIFOLD):
+                if plain and (kind[v] == MANIFOLD or kind[x] == MANIFOLD):
                     cost = rank_cost(v, x, pos, q, kind, normalize)
                 else:
                     r = evaluate_edge(
@@ -258,7 +259,8 @@ def run_collapses(
     """Heap strategy: pop collapses cheapest first, perform the valid ones, re-rank around each result."""
     pos, tri_pos = mesh[0], mesh[1]
     vfirst, vcount, adj = adjacency
-    q, _, _, _, use_attr, normalize = quadrics
+    q, _, _, _, use_attr, normalize, skin = quadrics
+    plain = not use_attr and skin[0].shape[0] == 0  # no attributes, no poses: rank_cost is the cost
     kind, _, stamp = vertices
     hkey, ea, eb, esa, esb = candidates
     acc = scratch[0]
@@ -289,7 +291,7 @@ def run_collapses(
                 v = tri_pos[3 * t + k]
                 if mark[v] != tag:
                     mark[v] = tag
-                    if not use_attr and (kind[d] == MANIFOLD or kind[v] == MANIFOLD):
+                    if plain and (kind[d] == MANIFOLD or kind[v] == MANIFOLD):
                         cost = rank_cost(d, v, pos, q, kind, normalize)
                     else:
                         r = evaluate_edge(

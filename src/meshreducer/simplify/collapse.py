@@ -14,7 +14,8 @@ The kernels take their arrays in named groups (tuples, unpacked at the top of ea
                how many output triangles it stands for: 2 for a back-to-back pair kept as one), each
                triangle's input normal, its material, and how many live triangles each material has
   adjacency  = (vfirst, vcount, adj)  each position vertex's corners: adj[vfirst[v] : vfirst[v] + vcount[v]]
-  quadrics   = (q, aq, att, scale, use_attr, normalize)  see quadrics.py
+  quadrics   = (q, aq, att, scale, use_attr, normalize, skin)  see quadrics.py; skin = (pose rows,
+               link_ids, link_w): the poses' bone matrices and the wedges' links (_skin_cost)
   vertices   = (kind, flags, stamp)  kind (topology.py), FLAGS below, and a stamp that rises with each
                change of the vertex (-1: gone), by which stale candidates are recognised
   links      = (link_ids, link_w)  each wedge's skin links (bone ids and weights)
@@ -32,7 +33,7 @@ import numpy as np
 from .._jit import inline_kernel, kernel, loop_kernel
 from .quadrics import QN, REGULARIZE, attribute_error, edge_cost, quadric_error, reduce_pair, solve
 from .topology import BORDER, COMPLEX, LOCKED, MANIFOLD, OPEN_BORDER, SEAM, fill_corner_lists
-from .weights import blend_links
+from .weights import blend_coefficients, blend_links, same_links, skin_shift
 
 FLIP_COS = 0.25  # a triangle whose normal turns by more than ~75 degrees counts as flipped
 # a collapse at a vertex with more corners than this (dead ones included) waits: its lists, guards and
@@ -273,7 +274,7 @@ def evaluate_edge(a, b, mesh, adjacency, quadrics, vertices, acc, full, relaxed,
     """
     pos, tri_pos, tri_wedge, tri_alive = mesh[0], mesh[1], mesh[2], mesh[3]
     vcount = adjacency[1]
-    q, aq, att, scale, use_attr, _ = quadrics
+    q, aq, att, scale, use_attr, _, skin = quadrics
     kind, flags, _ = vertices
     bad = (False, 0.0, 0.0, a, b, 0.0, 0.0, 0.0, 0.0, 0, -1, -1, -1, -1, -1, -1)
     ka = kind[a]
@@ -282,7 +283,7 @@ def evaluate_edge(a, b, mesh, adjacency, quadrics, vertices, acc, full, relaxed,
     t0 = -1
     t1 = -1
     wa0 = wb0 = wa1 = wb1 = -1
-    if not full and not use_attr and (ka == MANIFOLD or kb == MANIFOLD):
+    if not full and not use_attr and skin[0].shape[0] == 0 and (ka == MANIFOLD or kb == MANIFOLD):
         nt = 2  # a manifold vertex's edges are interior and no seam: ranking needs no more
     else:
         if known[0] >= 0:  # the caller has walked the corners already
@@ -321,7 +322,7 @@ def evaluate_edge(a, b, mesh, adjacency, quadrics, vertices, acc, full, relaxed,
             aq, att, scale, ws0, wd0, 1.0, x, y, z
         ):
             wd0, wd1 = wd1, wd0
-        return _costed(quadrics, s, d, x, y, z, 1.0, nt, t0, t1, (ws0, wd0, ws0, wd1, 1))
+        return _costed(quadrics, s, d, x, y, z, 1.0, nt, t0, t1, (ws0, wd0, ws0, wd1, 1), acc)
     seam_edge = split_a or split_b
     ab = collapse_rule(ka, kb, nt, seam_edge, relaxed, flags[a])
     ba = collapse_rule(kb, ka, nt, seam_edge, relaxed, flags[b])
@@ -402,17 +403,19 @@ def evaluate_edge(a, b, mesh, adjacency, quadrics, vertices, acc, full, relaxed,
             e_m = edge_cost(quadrics, s, d, pairs, 0.5, mx, my, mz)
             if e_m < best:
                 x, y, z, u = mx, my, mz, 0.5
-    return _costed(quadrics, s, d, x, y, z, u, nt, t0, t1, pairs)
+    return _costed(quadrics, s, d, x, y, z, u, nt, t0, t1, pairs, acc)
 
 
 @inline_kernel
-def _costed(quadrics, s, d, x, y, z, u, nt, t0, t1, pairs):
+def _costed(quadrics, s, d, x, y, z, u, nt, t0, t1, pairs, acc):
     """evaluate_edge's answer for the collapse of s into d at (x, y, z), attributes at u: its cost and
-    error (the RMS distance to the planes of both quadrics)."""
-    q, aq, att, scale, use_attr, normalize = quadrics
+    error (the RMS distance to the planes of both quadrics, and in the poses what a change of skin
+    moves, _skin_cost)."""
+    q, aq, att, scale, use_attr, normalize, skin = quadrics
     ws0, wd0, ws1, wd1, npairs = pairs
     area = q[s, 10] + q[d, 10]
     geometric = quadric_error(q, s, x, y, z) + quadric_error(q, d, x, y, z)
+    geometric += _skin_cost(q, skin, s, d, ws0, wd0, u, x, y, z, acc)
     cost = geometric
     if use_attr:
         cost += attribute_error(aq, att, scale, ws0, wd0, u, x, y, z)
@@ -423,6 +426,40 @@ def _costed(quadrics, s, d, x, y, z, u, nt, t0, t1, pairs):
         cost /= area
     cost = max(cost, 0.0)
     return (True, cost, error, s, d, x, y, z, u, nt, t0, t1, ws0, wd0, ws1, wd1)
+
+
+@inline_kernel
+def _skin_cost(q, skin, s, d, ws, wd, u, x, y, z, acc):
+    """In the poses, what the collapse costs by changing skins: the merged vertex follows
+    blend_links(s's, d's, u), while the pose quadrics of each end (pose_quadrics.py) place its part of
+    the surface by that end's own skin. Per end and pose, its quadric at the point the new skin puts
+    the vertex (turned back into the end's bind space), over its quadric where its own skin would, as
+    the mean over the bind pose (no change) and the poses, as those quadrics count; never less than 0.
+    Without this, the last vertex of one bone's region merged into a neighbour of another bone cost
+    only its bind-pose error (the goblin's back at 460 triangles: 9.75% of the diagonal away in the
+    death pose of frames 670-799)."""
+    rows, link_ids, link_w = skin
+    poses = rows.shape[0]
+    if poses == 0 or ws < 0 or wd < 0:
+        return 0.0
+    ids_s, w_s, ids_d, w_d = link_ids[ws], link_w[ws], link_ids[wd], link_w[wd]
+    if same_links(ids_s, w_s, ids_d, w_d):
+        return 0.0  # one skin: the blend is the same
+    buf = acc[9:]
+    moved = 0.0
+    for end in range(2):
+        v = s if end == 0 else d
+        if end == 0:
+            blend_coefficients(ids_s, w_s, ids_s, w_s, ids_d, w_d, u, buf)
+        else:
+            blend_coefficients(ids_d, w_d, ids_s, w_s, ids_d, w_d, u, buf)
+        here = quadric_error(q, v, x, y, z)
+        extra = 0.0
+        for p in range(poses):
+            dx, dy, dz = skin_shift(rows, p, ids_s, ids_d, buf, x, y, z)
+            extra += quadric_error(q, v, x + dx, y + dy, z + dz) - here
+        moved += max(extra, 0.0)
+    return moved / (poses + 1)
 
 
 # ---------------------------------------------------------------- the guards
@@ -648,7 +685,7 @@ def _collapse(r, bs, bd, mesh, adjacency, quadrics, vertices, links, st, scratch
     s's corners go to d, d moves and takes s's quadric."""
     pos, tri_pos, tri_wedge, tri_alive, _, tri_mat, mat_live = mesh
     vfirst, vcount, adj = adjacency
-    q, aq, att, _, use_attr, _ = quadrics
+    q, aq, att, _, use_attr, _, _ = quadrics
     kind, flags, stamp = vertices
     link_ids, link_w = links
     _, new_ids, new_w, _ = scratch

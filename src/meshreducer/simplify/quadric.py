@@ -724,8 +724,15 @@ def _prepare(
     capacity = 3 * triangles_in + 1024
     candidates = (np.empty(capacity), *(np.empty(capacity, dtype=np.int32) for _ in range(4)))
     link_ids = links[0]
+    # the pose skinning matrices and the wedges' links, for the cost of changing a vertex's skin
+    # (collapse._skin_cost); no poses: none, and that cost is 0
+    rows = np.zeros((0, 1, 12))
+    if poses is not None and len(poses) and link_ids.shape[1]:
+        rows = np.ascontiguousarray(
+            np.asarray(poses, dtype=np.float64)[:, :, :3, :].reshape(len(poses), -1, 12)
+        )
     scratch = (
-        np.zeros(9),
+        np.zeros(_acc_size(link_ids)),
         np.zeros(max(link_ids.shape[1], 1), dtype=link_ids.dtype),
         np.zeros(max(link_ids.shape[1], 1)),
         np.empty(4096, dtype=np.int32),
@@ -734,7 +741,7 @@ def _prepare(
     work = _Work(
         mesh=(pos, tri_pos, tri_wedge, tri_alive, ref, materials, mat_live),
         adjacency=adjacency,
-        quadrics=(q, aq, att, scale, use_attr, normalize),
+        quadrics=(q, aq, att, scale, use_attr, normalize, (rows, *links)),
         vertices=(kind, flags, stamp),
         links=links,
         candidates=candidates,
@@ -768,6 +775,11 @@ def _prepare(
         work.side_counters = np.zeros(len(RankCount), dtype=np.int64)
         work.side_candidates = (np.empty(capacity), *(np.empty(capacity, dtype=np.int32) for _ in range(4)))
     return work, channels
+
+
+def _acc_size(link_ids: np.ndarray) -> int:
+    """Length of a thread's float scratch: a quadric sum (9), then 4 per skin link (collapse._skin_cost)."""
+    return 9 + 4 * max(link_ids.shape[1], 1)
 
 
 def _vertex_links(links, tri_pos, tri_wedge, n):
@@ -921,7 +933,7 @@ def _rank_edges(work: _Work, changed_only: bool) -> None:
             work.side_counters,
             work.side_candidates,
             0,
-            np.zeros(9),
+            np.zeros(_acc_size(work.links[0])),
         )
     # re-ranking keeps the candidates whose ends did not move (while the second span starts)
     stamp = work.vertices[2]

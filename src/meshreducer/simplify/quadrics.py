@@ -236,7 +236,7 @@ def edge_cost(quadrics, s, d, pairs, u, x, y, z):
     """Qs(p) + Qd(p) plus, when attributes weigh, the wedge pairs' attribute error at lerp(s, d, u).
 
     pairs = (ws0, wd0, ws1, wd1, npairs): the wedges of s and d on the edge's triangles, npairs of them."""
-    q, aq, att, scale, use_attr, _ = quadrics
+    q, aq, att, scale, use_attr, _, _ = quadrics
     ws0, wd0, ws1, wd1, npairs = pairs
     e = quadric_error(q, s, x, y, z) + quadric_error(q, d, x, y, z)
     if use_attr:
