@@ -3,6 +3,8 @@ shown in the summary (-ra), when the folder is absent."""
 
 from __future__ import annotations
 
+import functools
+import importlib.util
 import os
 from pathlib import Path
 
@@ -42,3 +44,12 @@ def stderr_lines(text: str) -> list[str]:
     from meshreducer._console import NOTICE
 
     return [line for line in text.strip().splitlines() if not line.startswith(NOTICE)]
+
+
+@functools.cache
+def model_tool():
+    """tools/make_test_models.py as a module: the engine tests' made models (spider, chair, fans)."""
+    spec = importlib.util.spec_from_file_location("make_test_models", ROOT / "tools" / "make_test_models.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

@@ -4,30 +4,19 @@ a triangle; with both methods."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 
+from conftest import model_tool
 from meshreducer.geometry import weld_rows
 from meshreducer.model import Material, Mesh, Model
 from meshreducer.simplify.api import simplify_with_info
 from meshreducer.simplify.collapse import part_labels
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _tool():
-    spec = importlib.util.spec_from_file_location("make_test_models", ROOT / "tools" / "make_test_models.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
 
 @pytest.fixture(scope="module")
 def spider() -> Model:
-    return _tool().spider()
+    return model_tool().spider()
 
 
 def parts_of(mesh: Mesh) -> list[tuple[int, int, bool]]:
@@ -82,7 +71,7 @@ def test_allow_drop_parts_lets_the_eyes_go(spider, method):
 
 
 def separate_spheres(count: int) -> Model:
-    tool = _tool()
+    tool = model_tool()
     unit, tris = tool._icosphere(2)
     pos = np.vstack([unit * (0.5 + 0.2 * i) + [3.0 * i, 0.0, 0.0] for i in range(count)])
     faces = np.vstack([tris + i * len(unit) for i in range(count)])

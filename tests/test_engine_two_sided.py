@@ -4,12 +4,10 @@ model the quadric method cannot reduce says which method would get further."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 
+from conftest import model_tool
 from meshreducer.metrics import surface_distance
 from meshreducer.model import Material, Mesh, Model
 from meshreducer.simplify.api import simplify_with_info
@@ -20,19 +18,10 @@ from meshreducer.simplify.topology import (
     pair_back_to_back,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _tool():
-    spec = importlib.util.spec_from_file_location("make_test_models", ROOT / "tools" / "make_test_models.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
 
 @pytest.fixture(scope="module")
 def chair() -> Model:
-    return _tool().chair()
+    return model_tool().chair()
 
 
 def welded_triangles(mesh: Mesh) -> np.ndarray:

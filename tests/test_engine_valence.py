@@ -4,7 +4,6 @@ squared; neither method goes below the target (a quad at ratio 0.5 keeps one tri
 
 from __future__ import annotations
 
-import importlib.util
 import time
 from pathlib import Path
 
@@ -12,22 +11,14 @@ import numpy as np
 import pytest
 
 import meshreducer
+from conftest import model_tool
 from meshreducer.model import Material, Mesh, Model
 from meshreducer.simplify.api import simplify_with_info
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _tool():
-    spec = importlib.util.spec_from_file_location("make_test_models", ROOT / "tools" / "make_test_models.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def fan_model(tmp_path: Path, count: int) -> Model:
     path = tmp_path / f"fan{count}.obj"
-    path.write_text(_tool().fan_polygon_obj(count))
+    path.write_text(model_tool().fan_polygon_obj(count))
     model = meshreducer.load(path)
     assert model.mesh.triangle_count == count - 2  # one polygon, fanned
     return model

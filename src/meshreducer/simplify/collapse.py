@@ -32,7 +32,7 @@ import numpy as np
 
 from .._jit import inline_kernel, kernel, loop_kernel
 from .quadrics import QN, REGULARIZE, attribute_error, edge_cost, quadric_error, reduce_pair, solve
-from .topology import BORDER, COMPLEX, LOCKED, MANIFOLD, OPEN_BORDER, SEAM, fill_corner_lists
+from .topology import BORDER, COMPLEX, LOCKED, MANIFOLD, OPEN_BORDER, SEAM, fill_corner_lists, find_root
 from .weights import blend_coefficients, blend_links, same_links, skin_shift
 
 FLIP_COS = 0.25  # a triangle whose normal turns by more than ~75 degrees counts as flipped
@@ -145,21 +145,12 @@ def part_labels(tri_pos, tri_alive, n):
         if not tri_alive[t]:
             continue
         for k in range(1, 3):
-            a = tri_pos[3 * t]
-            b = tri_pos[3 * t + k]
-            while parent[a] != a:
-                parent[a] = parent[parent[a]]
-                a = parent[a]
-            while parent[b] != b:
-                parent[b] = parent[parent[b]]
-                b = parent[b]
+            a = find_root(parent, tri_pos[3 * t])
+            b = find_root(parent, tri_pos[3 * t + k])
             if a != b:
                 parent[max(a, b)] = min(a, b)
     for v in range(n):
-        a = v
-        while parent[a] != a:
-            a = parent[a]
-        parent[v] = a
+        parent[v] = find_root(parent, v)
     label = np.empty(tri_alive.shape[0], dtype=np.int64)
     for t in range(tri_alive.shape[0]):
         label[t] = parent[tri_pos[3 * t]]

@@ -112,6 +112,7 @@ from .shortest_edge_records import (
     new_scratch,
     shortest_len2,
 )
+from .topology import find_root
 
 log = logging.getLogger(__name__)
 
@@ -301,14 +302,8 @@ def _part_guards(trec, tb, n_points, n_materials):
         if tb[t] < 0:
             continue
         for k in range(1, 3):
-            a = trec[t, T_P]
-            b = trec[t, T_P + k]
-            while parent[a] != a:
-                parent[a] = parent[parent[a]]
-                a = parent[a]
-            while parent[b] != b:
-                parent[b] = parent[parent[b]]
-                b = parent[b]
+            a = find_root(parent, trec[t, T_P])
+            b = find_root(parent, trec[t, T_P + k])
             if a != b:
                 parent[max(a, b)] = min(a, b)
     used = np.zeros(n_points, np.bool_)
@@ -320,9 +315,7 @@ def _part_guards(trec, tb, n_points, n_materials):
             mat_alive[trec[t, T_MAT]] += 1
     part_points = np.zeros(n_points, np.int64)
     for p in range(n_points):
-        a = p
-        while parent[a] != a:
-            a = parent[a]
+        a = find_root(parent, p)
         parent[p] = a
         if used[p]:
             part_points[a] += 1

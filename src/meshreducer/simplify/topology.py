@@ -238,7 +238,8 @@ def classify_vertices(tri_pos, tri_wedge, vfirst, count, adj, vertex_count):
 
 
 @jit
-def _find(parent, i):
+def find_root(parent, i):
+    """The root of i in the union-find forest `parent`, halving the path on the way."""
     while parent[i] != i:
         parent[i] = parent[parent[i]]
         i = parent[i]
@@ -294,20 +295,20 @@ def split_sheets(tri_pos, tri_wedge, vfirst, count, adj, vertex_count, wedge_cou
             if s_forward[i] == 1 and s_backs[i] == 1:
                 j = s_back[i]
                 # the edge v - nx[i] has these two triangles only if no third runs either way
-                a = _find(parent, i)
-                b = _find(parent, j)
+                a = find_root(parent, i)
+                b = find_root(parent, j)
                 if a != b:
                     parent[max(a, b)] = min(a, b)
         sheets = 0
         for i in range(d):
-            r = _find(parent, i)
+            r = find_root(parent, i)
             if r == i:
                 sheet[i] = sheets
                 sheets += 1
         if sheets <= 1:
             continue
         for i in range(d):
-            sheet[i] = sheet[_find(parent, i)]
+            sheet[i] = sheet[find_root(parent, i)]
         first_new = vertices
         for _ in range(1, sheets):
             vertex_parent[vertices] = v
