@@ -1,8 +1,10 @@
-"""What the benchmark scripts share: where the corpus and the 898,752-triangle mesh are."""
+"""What the benchmark scripts share: where the corpus and the 898,752-triangle mesh are, timing side by
+side, and gltfpack."""
 
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -42,3 +44,23 @@ def side_by_side(ours: Callable[[], object], peer: Callable[[], object], runs: i
             fn()
             best[k] = min(best[k], time.perf_counter() - t)
     return best[0], best[1]
+
+
+def gltfpack() -> list[str] | None:
+    """The gltfpack command: bench/node_modules' (``npm install --prefix bench gltfpack@1.3``), else one on
+    PATH; None without either."""
+    local = ROOT / "bench" / "node_modules" / ".bin" / "gltfpack"
+    if local.is_file():
+        return [str(local)]
+    script = ROOT / "bench" / "node_modules" / "gltfpack" / "cli.js"
+    node = shutil.which("node")
+    if script.is_file() and node:
+        return [node, str(script)]
+    found = shutil.which("gltfpack")
+    return [found] if found else None
+
+
+def gltfpack_reduce(packer: list[str], src: Path, dst: Path, ratio: float) -> list[str]:
+    """gltfpack simplifying `src` to `ratio` of its triangles as PEERS.md runs it: no error limit, no
+    quantisation, no simplification of the vertex attributes away."""
+    return [*packer, "-i", str(src), "-o", str(dst), "-si", f"{ratio:g}", "-se", "1", "-noq", "-sv"]

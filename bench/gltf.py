@@ -21,7 +21,6 @@ one warm-up run of each (numba kernels load from their cache, files enter the pa
 from __future__ import annotations
 
 import argparse
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -29,7 +28,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from _common import ROOT, SHARED, big_obj, side_by_side
+from _common import SHARED, big_obj, gltfpack, gltfpack_reduce, side_by_side
 
 
 def best_of(fn: Callable[[], object], runs: int) -> float:
@@ -40,18 +39,6 @@ def best_of(fn: Callable[[], object], runs: int) -> float:
         fn()
         best = min(best, time.perf_counter() - t)
     return best
-
-
-def gltfpack() -> list[str] | None:
-    local = ROOT / "bench" / "node_modules" / ".bin" / "gltfpack"
-    if local.is_file():
-        return [str(local)]
-    script = ROOT / "bench" / "node_modules" / "gltfpack" / "cli.js"
-    node = shutil.which("node")
-    if script.is_file() and node:
-        return [node, str(script)]
-    found = shutil.which("gltfpack")
-    return [found] if found else None
 
 
 def run(cmd: list[str]) -> None:
@@ -122,19 +109,7 @@ def main() -> None:
         packer = gltfpack()
         packed = None
         if packer:
-            cmd = [
-                *packer,
-                "-i",
-                str(goblin),
-                "-o",
-                str(out / "packed.glb"),
-                "-si",
-                "0.5",
-                "-se",
-                "1",
-                "-noq",
-                "-sv",
-            ]
+            cmd = gltfpack_reduce(packer, goblin, out / "packed.glb", 0.5)
             packed = best_of(lambda: run(cmd), args.runs)
 
     print(f"best of {args.runs} runs; ratio = peer time / our time (higher is better for us)")

@@ -40,7 +40,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _common import SHARED
+from _common import SHARED, gltfpack_reduce
 
 CORPUS = Path(os.environ.get("MESHREDUCER_CORPUS", SHARED / "corpus"))  # as tests/conftest.py
 
@@ -154,8 +154,7 @@ def gltfpack_run(ratio: float):
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "out.glb"
         src = CORPUS / "gltf-goblin-blender" / "goblin.glb"
-        subprocess.run([str(GLTFPACK), "-i", str(src), "-o", str(out), "-si", str(ratio), "-se", "1", "-noq", "-sv"],
-                       check=True, capture_output=True)  # fmt: skip
+        subprocess.run(gltfpack_reduce([str(GLTFPACK)], src, out, ratio), check=True, capture_output=True)
         return meshreducer.load(out)
 
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
 import statistics
 import subprocess
 import sys
@@ -22,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from _common import ROOT, SHARED
+from _common import SHARED, gltfpack, gltfpack_reduce
 
 GOBLIN = SHARED / "corpus" / "source-goblin" / "Goblin_Reference.smd"
 GOBLIN_GLB = SHARED / "corpus" / "gltf-goblin-blender" / "goblin.glb"
@@ -55,12 +54,6 @@ def timed(cmd: list[str], env: dict[str, str]) -> float:
     return seconds
 
 
-def gltfpack() -> list[str] | None:
-    local = ROOT / "bench" / "node_modules" / ".bin" / "gltfpack"
-    found = str(local) if local.is_file() else shutil.which("gltfpack")
-    return [found] if found else None
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -89,19 +82,7 @@ def main() -> None:
         peer = None
         packer = gltfpack()
         if packer and GOBLIN_GLB.is_file():
-            cmd = [
-                *packer,
-                "-i",
-                str(GOBLIN_GLB),
-                "-o",
-                str(out / "packed.glb"),
-                "-si",
-                "0.5",
-                "-se",
-                "1",
-                "-noq",
-                "-sv",
-            ]
+            cmd = gltfpack_reduce(packer, GOBLIN_GLB, out / "packed.glb", 0.5)
             timed(cmd, dict(os.environ))
             peer = statistics.median(timed(cmd, dict(os.environ)) for _ in range(args.repeat))
 

@@ -3,9 +3,11 @@ shown in the summary (-ra), when the folder is absent."""
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import importlib.util
 import os
+import stat
 from pathlib import Path
 
 import pytest
@@ -53,3 +55,17 @@ def model_tool():
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+@contextlib.contextmanager
+def umask(mask: int):
+    """The process's umask set to `mask` within the block (the tests of saved files' modes)."""
+    old = os.umask(mask)
+    try:
+        yield
+    finally:
+        os.umask(old)
+
+
+def mode(path: Path) -> int:
+    return stat.S_IMODE(path.stat().st_mode)

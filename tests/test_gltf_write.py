@@ -6,13 +6,10 @@ test_gltf_clients.py."""
 
 from __future__ import annotations
 
-import contextlib
 import io
 import json
 import logging
 import math
-import os
-import stat
 import struct
 from pathlib import Path
 from urllib.parse import unquote
@@ -21,6 +18,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from conftest import mode, umask
 from meshreducer import anim, axes, rotations
 from meshreducer.errors import MeshFormatError
 from meshreducer.io import gltf_write, save
@@ -640,19 +638,6 @@ def test_models_that_cannot_be_written_are_refused_and_leave_the_file(tmp_path, 
 
 
 # ------------------------------------------------------------------------------------ files, images
-
-
-@contextlib.contextmanager
-def umask(mask: int):
-    old = os.umask(mask)
-    try:
-        yield
-    finally:
-        os.umask(old)
-
-
-def mode(path: Path) -> int:
-    return stat.S_IMODE(path.stat().st_mode)
 
 
 @pytest.mark.parametrize(("mask", "expected"), [(0o022, 0o644), (0o077, 0o600)])

@@ -3,35 +3,20 @@ error when the output folder is missing, and the one rule for texture copies (`i
 
 from __future__ import annotations
 
-import contextlib
 import logging
-import os
-import stat
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from conftest import mode, umask
 from meshreducer.io import obj, save, smd
 from meshreducer.io._atomic import atomic_write
 from meshreducer.io.textures import copy_texture
 from meshreducer.model import Material, Mesh, Model
 
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX file modes")
-
-
-@contextlib.contextmanager
-def umask(mask: int):
-    old = os.umask(mask)
-    try:
-        yield
-    finally:
-        os.umask(old)
-
-
-def mode(path: Path) -> int:
-    return stat.S_IMODE(path.stat().st_mode)
 
 
 def textured_model(folder: Path) -> Model:
