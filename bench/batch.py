@@ -3,7 +3,8 @@
     python bench/batch.py [--count 200] [--reduce-sample 20] [BIGMESH]
 
 - A folder of `--count` models made by tools/make_batch_folder.py (seeded; kept in the bench cache).
-- Throughput: the process pool with 2 workers against 1 worker (3 levels each, fresh outputs).
+- Throughput: the process pool with 2 workers against 1 worker (3 levels each, fresh outputs), in
+  turn `--rounds` times, the best of each.
 - Against separate processes: the batch with one level (--ratio 0.5, 2 workers) against one
   `meshreducer reduce` process per model, run one after another as a shell loop runs them. Only
   `--reduce-sample` of them are run (every k-th model, so each kind is in the sample in its share)
@@ -79,6 +80,7 @@ def _tree_rss(root: int) -> int:
 
 
 CPU: dict[str, float] = {}  # label -> CPU seconds of a measured process tree (user + system)
+WALL: dict[str, float] = {}  # label -> its wall seconds
 
 
 def _children_cpu() -> float:
@@ -109,6 +111,7 @@ def timed(args: list[str], memory: bool = False, label: str | None = None) -> tu
     seconds = time.perf_counter() - started
     if label:
         CPU[label] = _children_cpu() - cpu
+        WALL[label] = seconds
     if sampler is not None:
         done.set()
         sampler.join()
@@ -144,6 +147,7 @@ def main() -> None:
     parser.add_argument("bigmesh", nargs="?")
     parser.add_argument("--count", type=int, default=200)
     parser.add_argument("--reduce-sample", type=int, default=20)
+    parser.add_argument("--rounds", type=int, default=2, help="1- and 2-worker runs, the best of each")
     parser.add_argument("--only", default=",".join(PARTS), help=f"a comma list of {', '.join(PARTS)}")
     args = parser.parse_args()
     parts = set(args.only.split(","))
@@ -179,16 +183,31 @@ def main() -> None:
                 )
             )
         if "pool" in parts:
-            walls["p1"], _ = one, _ = batch(src, scratch / "p1", "--ratio", LEVELS, "-j", "1")
+            # 1 and 2 workers in turn, `--rounds` times, the best of each: one round's pair can differ
+            # by 15% on this VM (a 2-worker run of 18.1 s and one of 20.7 s in two runs of the bench)
+            ones, twos = [], [two]
+            for r in range(args.rounds):
+                if r:
+                    twos.append(batch(src, scratch / f"p2-{r}", "--ratio", LEVELS, "-j", "2")[0])
+                    shutil.rmtree(scratch / f"p2-{r}")
+                ones.append(batch(src, scratch / f"p1-{r}", "--ratio", LEVELS, "-j", "1")[0])
+                shutil.rmtree(scratch / f"p1-{r}")
+            walls["p1"] = one = min(ones)
+            walls["p2"] = two = min(twos)
             rows.insert(
                 0,
                 (
-                    "process pool: 2 workers vs 1 (throughput)",
+                    f"process pool: 2 workers vs 1 (throughput, best of {args.rounds})",
                     f"{one:.1f} s vs {two:.1f} s",
                     f"{one / two:.2f}x",
                     ">= 1.8x",
                 ),
             )
+            if args.rounds > 1:
+                notes.append(
+                    "every round, 1 worker: " + ", ".join(f"{t:.1f}" for t in ones)
+                    + " s; 2 workers: " + ", ".join(f"{t:.1f}" for t in twos) + " s"
+                )  # fmt: skip
         if "dask" in parts:
             try:
                 import distributed  # noqa: F401
@@ -276,7 +295,7 @@ def main() -> None:
         print(
             "CPU seconds of each run's process tree and CPU / wall (2.0: both cores busy with it; less: the "
             "cores were shared with other work): "
-            + ", ".join(f"{k} {CPU[k]:.0f} s ({CPU[k] / w:.2f})" for k, w in walls.items() if k in CPU)
+            + ", ".join(f"{k} {c:.0f} s ({c / WALL[k]:.2f})" for k, c in CPU.items())
         )
         rates = ", ".join(f"{k} {n / w:.2f}" for k, w in walls.items())
         print(f"models/s: {rates}; load average at the end: {', '.join(f'{x:.1f}' for x in os.getloadavg())}")

@@ -892,6 +892,33 @@ def test_load_dispatches_both_extensions(tmp_path):
     assert load_model(b.write(tmp_path, "a.gltf")).mesh.triangle_count == 2
 
 
+def test_json_that_only_the_standard_parser_takes_reads_the_same(tmp_path):
+    """The fast JSON parser refuses a byte-order mark, an integer past 64 bits and a lone surrogate,
+    which Python's json reads: the reader must read such a file all the same."""
+    b = Builder()
+    b.node(root=True, mesh=b.mesh(b.primitive(SQUARE, SQUARE_TRIS)))
+    b.json["extras"] = {"serial": 2**70, "note": "\ud800"}
+    path = tmp_path / "odd.gltf"
+    b.write(tmp_path, "odd.gltf")
+    path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
+    np.testing.assert_array_equal(gltf.read(path).mesh.positions, SQUARE)
+
+
+def test_json_errors_say_where(tmp_path):
+    b = Builder()
+    b.node(root=True, mesh=b.mesh(b.primitive(SQUARE, SQUARE_TRIS)))
+    path = tmp_path / "broken.gltf"
+    b.write(tmp_path, "broken.gltf")
+    text = path.read_text()
+    path.write_text(text.replace('"asset"', '"asset": NaN, "x"', 1))
+    with pytest.raises(MeshFormatError, match="NaN is not a JSON number"):
+        gltf.read(path)
+    path.write_text("{\n" + text[1:-1] + ",\n}")
+    with pytest.raises(MeshFormatError, match=r"JSON: .*\(column \d+\)") as e:
+        gltf.read(path)
+    assert e.value.line == 3
+
+
 # --- errors name the file and the JSON pointer -------------------------------------------------------
 
 

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from conftest import mode, umask
+from meshreducer._atomic import atomic_write
 from meshreducer.io import obj, save, smd
-from meshreducer.io._atomic import atomic_write
 from meshreducer.io.textures import copy_texture
 from meshreducer.model import Material, Mesh, Model
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import __version__
+from ._atomic import atomic_write
 from ._batch_plan import ModelPlan, Plan
 from ._batch_settings import MANIFEST, RACY_NS, STATE_FOLDER, THUMBNAILS, relative, stamp
 
@@ -108,7 +109,6 @@ class Manifest:
         a model made twice)."""
         if not self._broken and self._lines == len(self.records):
             return
-        from .io._atomic import atomic_write
 
         with atomic_write(self.path, "w", encoding="utf-8", newline="\n") as f:
             f.writelines(_line(r) for r in self.records.values())

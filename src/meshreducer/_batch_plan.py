@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
 
+from ._atomic import atomic_write
 from ._batch_settings import (
     FACTS_FILE,
     FORMAT_EXTENSIONS,
@@ -158,7 +159,6 @@ class _FactsCache:
     def save(self) -> None:
         if self.path is None or not self.changed:
             return
-        from .io._atomic import atomic_write
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_write(self.path, "w", encoding="utf-8") as f:
@@ -404,6 +404,9 @@ def plan_batch(
             for seq, fps in qc.sequences:
                 if all(r.path != seq for r in refs):
                     refs.append(AnimationRef(seq, fps, relative(qc_path, root)))
+    beside: dict[Path, list[Path]] = {}  # the animations of each folder, in the walk's order
+    for a in animations:
+        beside.setdefault(a.parent, []).append(a)
     used: set[Path] = set()
     for path, kind in models:
         anims: list[AnimationRef] = []
@@ -413,8 +416,8 @@ def plan_batch(
             else:
                 anims = [
                     AnimationRef(a)
-                    for a, a_bones in animations.items()
-                    if a.parent == path.parent and _bones_match(a_bones, bones[path])
+                    for a in beside.get(path.parent, [])
+                    if _bones_match(animations[a], bones[path])
                 ]
         used.update(a.path for a in anims)
         plan.models.append(ModelPlan(relative(path, root), path, kind, anims, []))

@@ -1,6 +1,6 @@
 """Where a batch's tasks run: a pool of spawned worker processes, or Dask distributed.
 
-- **The process pool** (`run_on_processes`): one model at a time per worker, so that a worker that dies
+- **The process pool** (`ProcessPool`): one model at a time per worker, so that a worker that dies
   (a crash, the kernel's out-of-memory killer) fails only its model and is replaced. Each worker is a
   fresh interpreter that loads the kernels once and then takes many models.
 - **Dask** (`run_on_dask`): a ``LocalCluster`` of single-threaded worker processes on 127.0.0.1, or the
@@ -100,15 +100,23 @@ def _worker_main(conn) -> None:
         try:
             task = conn.recv()
         except (EOFError, OSError):
-            return
+            task = None
         if task is None:
-            return
+            # Every output is saved and every result sent: the interpreter's own teardown (numba,
+            # LLVM, thousands of modules) would only keep the batch waiting, 0.6 s at the end of the
+            # 200-model bench run (2 cores). multiprocessing ends its children the same way.
+            logging.shutdown()
+            os._exit(0)
         conn.send(("result", run_task(task)))
 
 
 def _worker_entry(fd: int) -> None:
     """The worker process's start (``python -c``): its end of the socket pair is file descriptor `fd`."""
     from multiprocessing.connection import Connection
+
+    # what every task needs, imported before the first one is asked for (0.7 s on 2 cores): a pool
+    # started early does it while the batch process reads the folders
+    from . import io, lod, metrics, simplify  # noqa: F401
 
     _worker_main(Connection(fd))
 
@@ -144,71 +152,96 @@ def _start_worker() -> _Worker:
     return _Worker(process, Connection(parent.detach()))
 
 
-def run_on_processes(tasks: list[Task], jobs: int, on_record: Callable[[Task, dict], bool]) -> None:
-    """Run `tasks` on `jobs` worker processes, one task at a time each. `on_record` gets each result
-    as it comes and returns False to stop handing out tasks (those running still finish). A worker
-    that dies fails its task and is replaced."""
-    from multiprocessing.connection import wait
+class ProcessPool:
+    """Worker processes for `run`. They are started by `start` (a batch that will make models starts
+    them before it reads its folders, so that their imports overlap the planning), else by `run` when
+    it has tasks. Used as a context manager: leaving it ends the workers; one that never got a task
+    is killed, since it holds nothing (a usage error then costs no wait for the imports)."""
 
-    pending = deque(tasks)
-    workers: list[_Worker] = []
-    stopping = False
-    kernels = logging.getLogger("meshreducer.kernels")
+    def __init__(self, jobs: int):
+        self.jobs = jobs
+        self.workers: list[_Worker] = []
+        self._used: set[int] = set()  # pids of workers that were handed a task
 
-    def hand_out(w: _Worker) -> None:
-        if pending and not stopping:
-            w.task = pending.popleft()
-            w.conn.send(w.task)
+    def start(self, count: int | None = None) -> None:
+        while len(self.workers) < min(self.jobs, self.jobs if count is None else count):
+            self.workers.append(_start_worker())
 
-    def finish(w: _Worker, record: dict) -> None:
-        nonlocal stopping
-        task, w.task = w.task, None
-        if task is not None and not on_record(task, record):
-            stopping = True
+    def __enter__(self) -> ProcessPool:
+        return self
 
-    def receive(w: _Worker) -> bool:
-        """Take what `w` sent; False when it is gone (its socket closed)."""
-        try:
-            while w.conn.poll():
-                kind, *payload = w.conn.recv()
-                if kind == "log":
-                    level, msg, args = payload
-                    kernels.log(level, msg, *(args or ()))
-                elif kind == "result":
-                    finish(w, payload[0])
-                    hand_out(w)
-            return True
-        except (EOFError, OSError):
-            return False
+    def __exit__(self, *exc: object) -> None:
+        self.close(clean=exc[0] is None)
 
-    clean = False
-    try:
-        for _ in range(min(jobs, len(pending))):
-            w = _start_worker()
-            workers.append(w)
+    def run(self, tasks: list[Task], on_record: Callable[[Task, dict], bool]) -> None:
+        """Run `tasks`, one at a time on each worker. `on_record` gets each result as it comes and
+        returns False to stop handing out tasks (those running still finish). A worker that dies fails
+        its task and is replaced."""
+        from multiprocessing.connection import wait
+
+        pending = deque(tasks)
+        stopping = False
+        kernels = logging.getLogger("meshreducer.kernels")
+
+        def hand_out(w: _Worker) -> None:
+            if pending and not stopping:
+                w.task = pending.popleft()
+                self._used.add(w.process.pid)
+                # a worker that died before this (while the batch was planning) is found by the wait
+                with contextlib.suppress(OSError):
+                    w.conn.send(w.task)
+
+        def finish(w: _Worker, record: dict) -> None:
+            nonlocal stopping
+            task, w.task = w.task, None
+            if task is not None and not on_record(task, record):
+                stopping = True
+
+        def receive(w: _Worker) -> bool:
+            """Take what `w` sent; False when it is gone (its socket closed)."""
+            try:
+                while w.conn.poll():
+                    kind, *payload = w.conn.recv()
+                    if kind == "log":
+                        level, msg, args = payload
+                        kernels.log(level, msg, *(args or ()))
+                    elif kind == "result":
+                        finish(w, payload[0])
+                        hand_out(w)
+                return True
+            except (EOFError, OSError):
+                return False
+
+        self.start(len(pending))
+        for w in self.workers:
             hand_out(w)
-        while any(w.task is not None for w in workers):
-            busy = [w for w in workers if w.task is not None]
+        while any(w.task is not None for w in self.workers):
+            busy = [w for w in self.workers if w.task is not None]
             ready = wait([w.conn for w in busy])  # a message, or the end of a worker that died
             for w in busy:
                 if w.conn not in ready or receive(w):
                     continue
                 code = w.process.wait()
-                workers.remove(w)
+                self.workers.remove(w)
                 w.conn.close()
                 if w.task is not None:
                     finish(w, _crash_record(w.task, _exit_reason(code)))
                 if pending and not stopping:
                     replacement = _start_worker()
-                    workers.append(replacement)
+                    self.workers.append(replacement)
                     hand_out(replacement)
-        clean = True
-    finally:
+
+    def close(self, clean: bool = True) -> None:
+        """End the workers: those that worked are told to stop and waited for (killed when `clean` is
+        False: an interrupted batch waits for nothing)."""
+        workers, self.workers = self.workers, []
         for w in workers:
+            if w.process.pid not in self._used:
+                w.process.kill()
             with contextlib.suppress(OSError, ValueError):
                 w.conn.send(None)
         for w in workers:
-            if not clean:  # interrupted: nothing is waited for
+            if not clean:
                 w.process.kill()
             try:
                 w.process.wait(10)
@@ -217,6 +250,12 @@ def run_on_processes(tasks: list[Task], jobs: int, on_record: Callable[[Task, di
                 w.process.wait()
             with contextlib.suppress(OSError):
                 w.conn.close()
+
+
+def run_on_processes(tasks: list[Task], jobs: int, on_record: Callable[[Task, dict], bool]) -> None:
+    """`tasks` on a `ProcessPool` of `jobs` workers started for them."""
+    with ProcessPool(jobs) as pool:
+        pool.run(tasks, on_record)
 
 
 def run_on_dask(

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from . import __version__
+from ._atomic import atomic_write
 from ._batch_cache import cache_key, input_entry, sha256_file, thumbnail_path
 from ._batch_settings import CRASH_HOOK, DELAY_HOOK, Settings, relative
 
@@ -377,7 +378,6 @@ def _chain_figures(lod) -> dict:
 def _write_qc(chain: list, files: dict[int, Path], source: Path, path: Path) -> None:
     """The set's QC fragment, as `lod.write_set` writes it: `$lod` blocks replacing the reference (LOD0's
     file when the set holds one, else the model's) and `$shadowlod` with the coarsest level."""
-    from .io._atomic import atomic_write
     from .lod import chain_qc
 
     with atomic_write(path, "w", encoding="utf-8") as f:
@@ -437,7 +437,6 @@ def _publish_textures(model, folder: Path, out: Path, replaceable: set[str]) -> 
     them there. The writers never replace a file of another content (they make ``stem_1.ext``); here a
     texture this model put there on an earlier run (`replaceable`, paths below OUT) is replaced by the
     new content, so that a changed texture gives the output a clean run gives. Returns the paths."""
-    from .io._atomic import atomic_write
     from .io.textures import copy_texture, save_texture_bytes
 
     placed = []
@@ -494,7 +493,6 @@ THUMB_SIZE = (160, 120)
 def _draw(model, lods: list, path: Path) -> None:
     """The LOD strip (LOD0..n side by side, one pose: the middle of the first animation) as a PNG;
     a warning instead when there is no OpenGL."""
-    from .io._atomic import atomic_write
     from .render.headless import GLUnavailableError, render_strip
 
     models = [model, *lods]

@@ -6,6 +6,7 @@ The command only parses, prints and sets the exit status; the work is `meshreduc
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import sys
 from pathlib import Path
@@ -273,51 +274,55 @@ def batch(
     verbose = verbose or logging.getLogger("meshreducer").getEffectiveLevel() <= logging.INFO
     if verbose:
         logging.getLogger("meshreducer").setLevel(logging.INFO)
-    try:
-        plan = b.plan_batch(sources, out, settings)
-        if dry_run:
-            manifest = b.Manifest(plan.out)
-            _print_plan(plan, b.decide(plan, manifest, force=force, thumbnails=report is not None))
-            return
-        for note in plan.notes:
-            click.echo(f"meshreducer: warning: {note}", err=True)
-        if not plan.models:
-            if not quiet:
-                click.echo(f"no models found in {', '.join(sources)}")
-            return
-        bar = Progress(quiet)
-        say = _Lines(bar)
-        step = bar.stage("batch")
-        done = 0
-
-        def on_outcome(outcome: b.Outcome) -> None:
-            nonlocal done
-            done += 1
-            step(done / len(plan.models))
-            record = outcome.record or {}
-            if outcome.status == "failed":
-                say(f"meshreducer: error: {record.get('error') or outcome.reason}", err=True)
-            elif verbose:
-                say(_made_line(outcome) if outcome.status == "made" else f"unchanged {outcome.model.id}")
-            if verbose and outcome.status != "skipped":
-                for w in record.get("warnings", []):
-                    say(f"meshreducer: warning: {outcome.model.id}: {w}", err=True)
-
+    # a first run's workers start now, loading their kernels while the folders are read
+    early = backend == "process" and not dry_run
+    with b.early_pool(out, jobs) if early else contextlib.nullcontext() as pool:
         try:
-            result = b.run_batch(
-                plan,
-                jobs=jobs,
-                backend=backend,
-                scheduler=scheduler,
-                force=force,
-                keep_going=keep_going,
-                report=report,
-                on_outcome=on_outcome,
-            )
-        finally:
-            bar.close()
-    except b.BatchUsageError as e:
-        raise click.UsageError(str(e)) from None
+            plan = b.plan_batch(sources, out, settings)
+            if dry_run:
+                manifest = b.Manifest(plan.out)
+                _print_plan(plan, b.decide(plan, manifest, force=force, thumbnails=report is not None))
+                return
+            for note in plan.notes:
+                click.echo(f"meshreducer: warning: {note}", err=True)
+            if not plan.models:
+                if not quiet:
+                    click.echo(f"no models found in {', '.join(sources)}")
+                return
+            bar = Progress(quiet)
+            say = _Lines(bar)
+            step = bar.stage("batch")
+            done = 0
+
+            def on_outcome(outcome: b.Outcome) -> None:
+                nonlocal done
+                done += 1
+                step(done / len(plan.models))
+                record = outcome.record or {}
+                if outcome.status == "failed":
+                    say(f"meshreducer: error: {record.get('error') or outcome.reason}", err=True)
+                elif verbose:
+                    say(_made_line(outcome) if outcome.status == "made" else f"unchanged {outcome.model.id}")
+                if verbose and outcome.status != "skipped":
+                    for w in record.get("warnings", []):
+                        say(f"meshreducer: warning: {outcome.model.id}: {w}", err=True)
+
+            try:
+                result = b.run_batch(
+                    plan,
+                    jobs=jobs,
+                    backend=backend,
+                    scheduler=scheduler,
+                    force=force,
+                    keep_going=keep_going,
+                    report=report,
+                    on_outcome=on_outcome,
+                    pool=pool,
+                )
+            finally:
+                bar.close()
+        except b.BatchUsageError as e:
+            raise click.UsageError(str(e)) from None
     if not quiet:
         _summary(result, plan, keep_going, verbose)
     if result.failed:

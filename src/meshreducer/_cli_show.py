@@ -10,6 +10,7 @@ from pathlib import Path
 
 import click
 
+from ._atomic import atomic_write
 from ._cli_common import (
     anim_option,
     fail,
@@ -60,7 +61,6 @@ def render(
 
     The image format is OUT's extension: .png, .jpg/.jpeg, .bmp, .tga or .webp.
     """
-    from .io._atomic import atomic_write
     from .render import render_image
     from .render.headless import GLUnavailableError
 
@@ -244,7 +244,6 @@ def demo(folder: str, force: bool, frame: float, quiet: bool) -> None:
 
 def _draw_strip(rows, animation, frame: float, path: Path) -> bool:
     """The LODs side by side in one pose, as PNG at `path`; False (and a warning) without OpenGL."""
-    from .io._atomic import atomic_write
     from .render import GLUnavailableError, render_strip
 
     labels = [f"{name}: {m.mesh.triangle_count:,} triangles" for name, m, *_ in rows]

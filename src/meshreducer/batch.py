@@ -34,7 +34,7 @@ from typing import Any
 
 from ._batch_cache import Job, Manifest, cache_key, decide, freshness, sha256_file, thumbnail_path
 from ._batch_plan import AnimationRef, ModelPlan, OutputPlan, Plan, parse_qc, plan_batch
-from ._batch_pools import make_task, run_on_dask, run_on_processes
+from ._batch_pools import ProcessPool, make_task, run_on_dask
 from ._batch_settings import (
     CRASH_HOOK,
     DELAY_HOOK,
@@ -111,6 +111,17 @@ def default_jobs() -> int:
         return os.cpu_count() or 1
 
 
+def early_pool(out: str | os.PathLike[str], jobs: int | None = None) -> ProcessPool:
+    """A pool for `run_batch`, its workers already starting when `out` has no manifest (a first run,
+    which makes every model): their imports and kernel loads (1-1.5 s) then overlap the reading of the
+    folders (0.6 s for the bench's 200 models). A later run starts its workers only for models that
+    changed, so that an unchanged folder costs no worker."""
+    pool = ProcessPool(jobs or default_jobs())
+    if not (Path(out) / MANIFEST).is_file():
+        pool.start()
+    return pool
+
+
 def run_batch(
     plan: Plan,
     *,
@@ -121,12 +132,14 @@ def run_batch(
     keep_going: bool = False,
     report: str | os.PathLike[str] | None = None,
     on_outcome: Callable[[Outcome], None] | None = None,
+    pool: ProcessPool | None = None,
 ) -> BatchResult:
     """Make the plan's models that are not unchanged (all with `force`); see the module docstring.
 
     Without `keep_going` no model is started after the first failure. `on_outcome` is called in this
     process for each model as it ends (skipped ones first). With `report`, the HTML report is written
-    there at the end (`meshreducer.report`) and every model gets its thumbnail.
+    there at the end (`meshreducer.report`) and every model gets its thumbnail. `pool`: the process
+    backend's workers, when the caller started them already (`early_pool`); else they are started here.
     """
     started = time.perf_counter()
     if backend not in ("process", "dask"):
@@ -175,7 +188,10 @@ def run_batch(
         if tasks and backend == "dask":
             run_on_dask(tasks, jobs, scheduler, on_record)
         elif tasks:
-            run_on_processes(tasks, min(jobs, len(tasks)), on_record)
+            with contextlib.ExitStack() as own:
+                if pool is None:
+                    pool = own.enter_context(ProcessPool(min(jobs, len(tasks))))
+                pool.run(tasks, on_record)
         if plan.facts is not None and plan.out.is_dir():
             plan.facts.save()
     result = BatchResult([outcomes[m.id] for m in plan.models if m.id in outcomes], 0.0)
@@ -209,12 +225,14 @@ __all__ = [
     "Outcome",
     "OutputPlan",
     "Plan",
+    "ProcessPool",
     "Settings",
     "Task",
     "available_formats",
     "cache_key",
     "decide",
     "default_jobs",
+    "early_pool",
     "freshness",
     "gltf_available",
     "parse_qc",

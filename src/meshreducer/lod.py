@@ -27,6 +27,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ._atomic import atomic_write
 from .errors import Cancelled, SimplifyError
 from .model import Model
 
@@ -350,7 +351,6 @@ def write_set(lods: LodSet, where: SetFiles) -> list[Path]:
     """Write the set's files (atomically, each); the paths written. Raises MeshFormatError or OSError."""
     from . import io as mio
     from .errors import MeshFormatError
-    from .io._atomic import atomic_write
 
     out = where.folder
     try:

@@ -18,6 +18,8 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from ._atomic import atomic_write
+
 if TYPE_CHECKING:
     from .batch import BatchResult, Outcome, Plan
 
@@ -213,7 +215,6 @@ def render_report(plan: Plan, result: BatchResult) -> str:
 
 def write_report(path: str | Path, plan: Plan, result: BatchResult) -> Path:
     """Write the report (atomically); its path."""
-    from .io._atomic import atomic_write
 
     path = Path(path)
     with atomic_write(path, "w", encoding="utf-8", newline="\n") as f:

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
+import orjson
 
 from ..errors import MeshFormatError
 from . import _gltfpages as pages
@@ -441,6 +442,17 @@ def _reject_constant(name: str) -> NoReturn:
 
 def _parse_json(path: Path, data: bytes, in_glb: bool) -> dict:
     where = "JSON chunk" if in_glb else "JSON"
+    # orjson parses the goblin's 34 KB chunk in 0.28 ms against json's 0.91 (best of 5 x 200 calls,
+    # 2-core machine, 2026-12-17), a fifth of the whole read. It refuses what json would explain (a
+    # broken file, NaN, a lone surrogate) or accept (an integer past 64 bits): those go to json below,
+    # so what is read and what an error says stay json's.
+    try:
+        root = orjson.loads(data[3:] if data[:3] == b"\xef\xbb\xbf" else data)
+    except orjson.JSONDecodeError:
+        pass
+    else:
+        if isinstance(root, dict):
+            return root
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

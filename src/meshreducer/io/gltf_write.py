@@ -60,11 +60,11 @@ from urllib.parse import quote
 import numpy as np
 
 from .. import __version__
+from .._atomic import atomic_write
 from ..axes import reoriented
 from ..errors import MeshFormatError
 from ..model import Animation, Material, Mesh, Model, Skeleton, attach_animation, bone_depths
 from ..rotations import continuous_hemisphere, euler_to_quaternion
-from ._atomic import atomic_write
 from .textures import copy_texture, save_texture_bytes
 
 log = logging.getLogger(__name__)
@@ -434,17 +434,19 @@ class _Document:
             if not np.isfinite(values).all():
                 raise MeshFormatError(f"animation {animation.name!r} has non-finite {target} keys", self.path)
             values32 = values.astype(np.float32)
+            keeps, steps = _keys_to_write(values32, jumps)
+            every = keeps.all(axis=1)
             for bone in range(len(skeleton)):  # per channel: tens of bones
-                track = values32[:, bone]
-                keep, interpolation = _keys_to_write(track, jumps)
-                key = keep.tobytes()
+                keep = keeps[bone]
+                key = b"" if every[bone] else keep.tobytes()
                 if key not in inputs:
                     inputs[key] = self.accessor(_increasing_float32(times[keep]), 1, bounds=True)
+                track = values32[:, bone] if every[bone] else values32[keep, bone]
                 samplers.append(
                     {
                         "input": inputs[key],
-                        "output": self.accessor(track[keep], track.shape[1]),
-                        "interpolation": interpolation,
+                        "output": self.accessor(track, track.shape[1]),
+                        "interpolation": "STEP" if steps[bone] else "LINEAR",
                     }
                 )
                 channels.append({"sampler": len(samplers) - 1, "target": {"node": bone, "path": target}})
@@ -560,30 +562,29 @@ def _skin_links(
     return joints.astype(np.uint8 if bone_count <= 256 else np.uint16), weights32
 
 
-def _keys_to_write(track: np.ndarray, jumps: np.ndarray) -> tuple[np.ndarray, str]:
-    """(mask of the keys of a (F, C) float32 track to write, "LINEAR" or "STEP") for key times whose
-    repeats are `jumps` (F - 1,)."""
-    f = len(track)
-    keep = np.zeros(f, dtype=bool)
-    same_next = np.all(track[1:] == track[:-1], axis=1)
-    if f == 1 or same_next.all():
-        # constant: the first and last keys say it exactly (one, where they share a time)
-        keep[0] = True
-        keep[-1] = f > 1 and not jumps.all()
-        return keep, "LINEAR"
-    if not jumps.any():
-        keep[:] = True
-        return keep, "LINEAR"
-    if np.all(same_next | jumps):
+def _keys_to_write(values: np.ndarray, jumps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """((B, F) mask of the keys to write of each bone's track in (F, B, C) float32 `values`, (B,) whether
+    its channel is STEP rather than LINEAR) for key times whose repeats are `jumps` (F - 1,). All
+    bones at once: one call per bone cost the goblin's write 16 ms of its 34 (105 channels)."""
+    f, b = values.shape[:2]
+    same_next = np.all(values[1:] == values[:-1], axis=2).T  # (B, F - 1)
+    constant = same_next.all(axis=1)
+    keep = np.ones((b, f), dtype=bool)
+    step = np.zeros(b, dtype=bool)
+    if jumps.any():
         # constant between jumps: STEP keys at each time, holding the value after the jump
-        keep[:-1] = ~jumps
-        keep[-1] = True
-        return keep, "STEP"
-    # A repeated time where this channel does not jump carries nothing: drop the later key. Where it
-    # does jump, the later key stays and `_increasing_float32` moves it one float32 step later.
-    keep[0] = True
-    keep[1:] = ~(jumps & same_next)
-    return keep, "LINEAR"
+        step = ~constant & (same_next | jumps).all(axis=1)
+        keep[step, :-1] = ~jumps
+        # A repeated time where a channel does not jump carries nothing: drop the later key. Where it
+        # does jump, the later key stays and `_increasing_float32` moves it one float32 step later.
+        moving = ~constant & ~step
+        keep[moving, 1:] = ~(jumps & same_next[moving])
+    # constant: the first and last keys say it exactly (one, where they share a time)
+    keep[constant] = False
+    keep[constant, 0] = True
+    if f > 1 and not jumps.all():
+        keep[constant, -1] = True
+    return keep, step
 
 
 def _increasing_float32(times: np.ndarray) -> np.ndarray:
@@ -655,8 +656,7 @@ def _write_glb(document: _Document, path: Path) -> None:
         f.write(text)
         if document.length:
             f.write(struct.pack("<II", bin_length, CHUNK_BIN))
-            for part in document.parts:
-                f.write(part)
+            f.writelines(document.parts)  # (the goblin's 2,260 parts: 2.3 ms as one write() call each)
             f.write(bytes(bin_length - document.length))
 
 
@@ -675,6 +675,5 @@ def _write_separate(document: _Document, path: Path) -> None:
     with atomic_write(path, "wb") as gltf_file:
         if document.length:
             with atomic_write(path.with_suffix(".bin"), "wb") as bin_file:
-                for part in document.parts:
-                    bin_file.write(part)
+                bin_file.writelines(document.parts)
         gltf_file.write(text)

@@ -33,11 +33,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .._atomic import atomic_write
 from ..errors import MeshFormatError
 from ..geometry import vertex_normals
 from ..model import Material, Mesh, Model
 from . import _objscan as scan
-from ._atomic import atomic_write
 from ._common import MAX_COORDINATE, first_huge, to_utf8, utf16_without_bom
 from .mtl import (
     decode_text,

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .._atomic import atomic_write, folder_error
 from ..errors import MeshFormatError
 from ..model import Animation, Material, Mesh, Model, Skeleton
-from ._atomic import atomic_write, folder_error
 from .textures import IMAGE_EXTENSIONS, copy_texture, find_file, save_texture_bytes
 
 log = logging.getLogger("meshreducer.io.smd")  # the reader's logger: one name for the format's warnings

@@ -23,7 +23,7 @@ import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from ._atomic import atomic_write
+from .._atomic import atomic_write
 
 log = logging.getLogger(__name__)
 

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._atomic import atomic_write
 from ..model import Animation, Material, Mesh, Model, Skeleton
 
 FOLDER = Path(__file__).resolve().parent
@@ -70,7 +71,6 @@ def write(folder: str | PathLike[str]) -> dict[str, Path]:
     """Write the sample as files into `folder` (made if absent): the reference SMD, the walk's
     animation SMD and the texture. Returns their paths by kind: "reference", "animation", "texture"."""
     from ..io import smd
-    from ..io._atomic import atomic_write
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
