@@ -21,7 +21,7 @@ from PIL import Image
 from conftest import mode, umask
 from meshreducer import anim, axes, rotations
 from meshreducer.errors import MeshFormatError
-from meshreducer.io import gltf_write, save
+from meshreducer.io import gltf, gltf_write, save
 from meshreducer.model import Animation, Material, Mesh, Model, Skeleton
 
 # ------------------------------------------------------------------------------------ reading back
@@ -529,6 +529,18 @@ def test_times_that_float32_merges_are_moved_apart(tmp_path):
     gltf_write.write(model, tmp_path / "m.glb")
     times, _, _ = channels_of(Gltf(tmp_path / "m.glb"))[(0, "translation")]
     assert np.all(np.diff(times) > 0) and len(times) == 4
+
+
+def test_a_one_frame_animation_keeps_its_one_key(tmp_path):
+    model = skinned_model()
+    a = model.animations[0]
+    a.translations, a.rotations, a.times = a.translations[:1], a.rotations[:1], None
+    a.scales = None if a.scales is None else a.scales[:1]
+    gltf_write.write(model, tmp_path / "m.glb")
+    for (bone, path), (times, values, _) in channels_of(Gltf(tmp_path / "m.glb")).items():
+        assert len(times) == len(values) == 1, (bone, path)
+    back = gltf.read(tmp_path / "m.glb").animations[0]
+    assert back.frame_count == 1
 
 
 def test_animations_without_scales_have_no_scale_channels(tmp_path):
