@@ -8,6 +8,8 @@
   written as .glb by our writer into a temporary folder (goal: ours at least 3x faster on both);
 - write: `meshreducer.io.gltf_write.write` against trimesh's exporter
   (``trimesh.Trimesh.export(path, file_type="glb")``) of the same mesh (positions, normals, triangles);
+  the goblin as each reads it (ours with its skin and animation), as trimesh's content (ours without
+  skin and animation), and that again with trimesh's bytes saved as ours are (atomic and fsync'd);
 - reduce to half: gltfpack 1.3 (``-si 0.5 -se 1 -noq -sv``, as PEERS.md runs it; wall time of the
   process, Node start-up included) beside ``meshreducer reduce goblin.glb -o out.glb --ratio 0.5``
   (wall time of the process, and in-process the `simplify` call alone).
@@ -21,6 +23,7 @@ one warm-up run of each (numba kernels load from their cache, files enter the pa
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import subprocess
 import sys
 import tempfile
@@ -64,6 +67,7 @@ def main() -> None:
     import trimesh
 
     import meshreducer
+    from meshreducer._atomic import atomic_write
     from meshreducer.io import gltf, gltf_write, obj
 
     goblin = Path(args.corpus) / "gltf-goblin-blender" / "goblin.glb"
@@ -102,6 +106,31 @@ def main() -> None:
             args.runs,
         )
         rows.append(("write goblin.glb (ours: skin, animation too)", "ours", ours, "trimesh", peer))
+        # The same content as trimesh writes (mesh, normals, uvs, material, texture: no skin, no
+        # animation), and trimesh's bytes saved the way ours are (atomic, synced to the disk: an fsync
+        # of the goblin's 1.3 MB cost 6 ms of our 21 here), so that the rows compare like with like.
+        still = dataclasses.replace(
+            goblin_model,
+            mesh=dataclasses.replace(goblin_model.mesh, bone_ids=None, bone_weights=None),
+            skeleton=None,
+            animations=[],
+        )
+
+        def trimesh_saved() -> None:
+            data = g_mesh.export(file_type="glb")
+            with atomic_write(out / "goblin_trimesh_saved.glb", "wb") as f:
+                f.write(data)
+
+        ours, peer = side_by_side(
+            lambda: gltf_write.write(still, out / "goblin_still.glb"),
+            lambda: g_mesh.export(out / "goblin_trimesh.glb", file_type="glb"),
+            args.runs,
+        )
+        rows.append(("write goblin, trimesh's content", "ours", ours, "trimesh", peer))
+        ours, peer = side_by_side(
+            lambda: gltf_write.write(still, out / "goblin_still.glb"), trimesh_saved, args.runs
+        )
+        rows.append(("write goblin, trimesh's content, both synced", "ours", ours, "trimesh", peer))
 
         simplify = best_of(lambda: meshreducer.simplify(goblin_model, ratio=0.5), args.runs)
         cli = [*meshreducer_cli(), "reduce", str(goblin), "-o", str(out / "half.glb"), "--ratio", "0.5", "-q"]
