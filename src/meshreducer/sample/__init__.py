@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .._atomic import atomic_write
 from ..model import Animation, Material, Mesh, Model, Skeleton
 
 FOLDER = Path(__file__).resolve().parent
@@ -70,6 +69,7 @@ def load() -> Model:
 def write(folder: str | PathLike[str]) -> dict[str, Path]:
     """Write the sample as files into `folder` (made if absent): the reference SMD, the walk's
     animation SMD and the texture. Returns their paths by kind: "reference", "animation", "texture"."""
+    from .._atomic import atomic_write
     from ..io import smd
 
     folder = Path(folder)
