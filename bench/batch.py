@@ -120,6 +120,26 @@ def timed(args: list[str], memory: bool = False, label: str | None = None) -> tu
     return seconds, peak
 
 
+_PARALLEL_WORK = (
+    "import numpy as np\nx = np.random.default_rng(0).random(2_000_000)\nfor _ in range(60): np.sort(x)\n"
+)
+
+
+def machine_scaling() -> float:
+    """The throughput of 2 processes over 1 on perfectly parallel work (numpy sorts, ~2.5 s each):
+    what this machine's cores give at the moment. On this 2-vCPU VM it has read 1.53x and 1.92x
+    within a minute of each other, so the pool's ratio is printed beside it."""
+
+    def run(n: int) -> float:
+        started = time.perf_counter()
+        procs = [subprocess.Popen([sys.executable, "-c", _PARALLEL_WORK]) for _ in range(n)]
+        for p in procs:
+            p.wait()
+        return time.perf_counter() - started
+
+    return 2 * run(1) / run(2)
+
+
 def batch(src: Path, out: Path, *extra: str, memory: bool = False) -> tuple[float, int]:
     label = out.name if out.name not in CPU else f"{out.name}-again"
     return timed([*_batch_command(), str(src), "-o", str(out), "-q", *extra], memory=memory, label=label)
@@ -183,6 +203,7 @@ def main() -> None:
                 )
             )
         if "pool" in parts:
+            scaling = [machine_scaling()]
             # 1 and 2 workers in turn, `--rounds` times, the best of each: one round's pair can differ
             # by 15% on this VM (a 2-worker run of 18.1 s and one of 20.7 s in two runs of the bench)
             ones, twos = [], [two]
@@ -194,6 +215,11 @@ def main() -> None:
                 shutil.rmtree(scratch / f"p1-{r}")
             walls["p1"] = one = min(ones)
             walls["p2"] = two = min(twos)
+            scaling.append(machine_scaling())
+            notes.append(
+                "this machine, 2 processes of perfectly parallel work (numpy sorts) over 1, before and after: "
+                + ", ".join(f"{x:.2f}x" for x in scaling)
+            )
             rows.insert(
                 0,
                 (
