@@ -943,6 +943,6 @@ def test_corpus_animations_load_with_every_frame(corpus, tmp_path):
 
 @pytest.mark.parametrize("text", ["version 1\n", "version 1\nnodes\nend\n", "version 1\n// a comment\n"])
 def test_a_file_with_no_bones_and_no_triangles_is_refused(tmp_path, text):
-    with pytest.raises(MeshFormatError, match="no bones .* and no triangles") as info:
+    with pytest.raises(MeshFormatError, match=r"no bones .* and no triangles") as info:
         smd.read(put(tmp_path, text))
     assert str(info.value).startswith(str(tmp_path))
