@@ -363,7 +363,9 @@ def read(path: str | PathLike[str]) -> Model:
         )
     names, parents, lookup = _bones(sc)
     if not len(names) and len(sc.tri_mat) == 0:
-        raise MeshFormatError("no bones (a 'nodes' block) and no triangles: not an SMD model or animation", path)
+        raise MeshFormatError(
+            "no bones (a 'nodes' block) and no triangles: not an SMD model or animation", path
+        )
     frames = _frames(sc, lookup, len(names))
     if frames is None:
         if len(names):
