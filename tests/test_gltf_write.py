@@ -550,6 +550,27 @@ def test_animations_without_scales_have_no_scale_channels(tmp_path):
     assert {p for _, p in channels_of(Gltf(tmp_path / "m.glb"))} == {"translation", "rotation"}
 
 
+def test_an_animation_without_scales_keeps_scale_1_over_bind_scales(tmp_path):
+    """The model's animation without scale keys holds every bone at scale 1; a glTF client would hold an
+    unanimated bone at its node's (bind) scale, so the writer says 1: the file poses as the same
+    animation with scale keys of 1 does."""
+    model = skinned_model()
+    model.skeleton.scales = np.ones((len(BONES), 3))
+    model.skeleton.scales[2] = [2.0, 2.0, 2.0]
+    a = model.animations[0]
+    a.scales = np.ones_like(a.translations)
+    gltf_write.write(model, tmp_path / "ones.glb")
+    a.scales = None
+    gltf_write.write(model, tmp_path / "none.glb")
+    _, values, _ = channels_of(Gltf(tmp_path / "none.glb"))[(2, "scale")]
+    np.testing.assert_array_equal(values, np.ones((2, 3), np.float32))
+    ones, none = gltf.read(tmp_path / "ones.glb"), gltf.read(tmp_path / "none.glb")
+    for frame in (0, 1, 2):
+        np.testing.assert_allclose(
+            anim.skin_model(none, 0, frame=frame)[0], anim.skin_model(ones, 0, frame=frame)[0], atol=1e-9
+        )
+
+
 def test_the_written_tracks_pose_as_the_model(tmp_path):
     """Sampling the written keys the glTF way (linear / slerp / step) gives the model's own poses."""
     model = skinned_model()

@@ -62,7 +62,10 @@ COMMON_RATES = (8.0, 10.0, 12.0, 15.0, 24000 / 1001, 24.0, 25.0, 30000 / 1001, 3
                 60000 / 1001, 60.0, 72.0, 90.0, 96.0, 100.0, 120.0, 144.0, 240.0)  # fmt: skip
 RATE_TOLERANCE = 1e-6
 FLOAT32_EPS = 2.0**-23
-UNIT_SCALE = 1e-9
+# A scale key within a few float32 steps of 1 is 1: an exporter's rounding, not motion (Blender's
+# goblin.glb stores its 28,000 scale keys up to 5 steps, 6e-7, away from 1). They are then not kept,
+# which spared its read the largest of its three key arrays and its written file 336 KB of tracks.
+UNIT_SCALE = 8 * FLOAT32_EPS
 # Keys count as frames of the median interval h when each lies within this fraction of h of one.
 GRID_TOLERANCE = 0.1
 

@@ -424,8 +424,13 @@ class _Document:
         q = animation.quaternions
         q = continuous_hemisphere(q / np.linalg.norm(q, axis=-1, keepdims=True), axis=0)
         tracks = [("translation", animation.translations), ("rotation", q[..., [1, 2, 3, 0]])]
-        if animation.scales is not None:
-            tracks.append(("scale", animation.scales))
+        scales = animation.scales
+        if scales is None and skeleton.scales is not None and not np.all(skeleton.scales == 1.0):
+            # no scale keys means scale 1 in the model, but the rest scale (the nodes' bind scales) in a
+            # glTF client: say 1 (a constant track, two keys a bone)
+            scales = np.ones_like(animation.translations)
+        if scales is not None:
+            tracks.append(("scale", scales))
         jumps = np.diff(times) <= 0.0  # times never decrease: a jump repeats a time
         inputs: dict[bytes, int] = {}
         samplers: list[dict[str, Any]] = []
