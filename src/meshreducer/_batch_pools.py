@@ -126,6 +126,7 @@ class _Worker:
     process: subprocess.Popen
     conn: Any
     task: Task | None = None
+    used: bool = False  # handed a task: it may hold outputs in the making, so it is asked to stop
 
 
 def _start_worker() -> _Worker:
@@ -161,10 +162,11 @@ class ProcessPool:
     def __init__(self, jobs: int):
         self.jobs = jobs
         self.workers: list[_Worker] = []
-        self._used: set[int] = set()  # pids of workers that were handed a task
 
     def start(self, count: int | None = None) -> None:
-        while len(self.workers) < min(self.jobs, self.jobs if count is None else count):
+        """Start workers up to `jobs` (or up to `count`, when fewer tasks need no more)."""
+        limit = self.jobs if count is None else min(self.jobs, count)
+        while len(self.workers) < limit:
             self.workers.append(_start_worker())
 
     def __enter__(self) -> ProcessPool:
@@ -186,7 +188,7 @@ class ProcessPool:
         def hand_out(w: _Worker) -> None:
             if pending and not stopping:
                 w.task = pending.popleft()
-                self._used.add(w.process.pid)
+                w.used = True
                 # a worker that died before this (while the batch was planning) is found by the wait
                 with contextlib.suppress(OSError):
                     w.conn.send(w.task)
@@ -236,7 +238,7 @@ class ProcessPool:
         False: an interrupted batch waits for nothing)."""
         workers, self.workers = self.workers, []
         for w in workers:
-            if w.process.pid not in self._used:
+            if not w.used:
                 w.process.kill()
             with contextlib.suppress(OSError, ValueError):
                 w.conn.send(None)
@@ -250,12 +252,6 @@ class ProcessPool:
                 w.process.wait()
             with contextlib.suppress(OSError):
                 w.conn.close()
-
-
-def run_on_processes(tasks: list[Task], jobs: int, on_record: Callable[[Task, dict], bool]) -> None:
-    """`tasks` on a `ProcessPool` of `jobs` workers started for them."""
-    with ProcessPool(jobs) as pool:
-        pool.run(tasks, on_record)
 
 
 def run_on_dask(

@@ -274,7 +274,7 @@ def batch(
     verbose = verbose or logging.getLogger("meshreducer").getEffectiveLevel() <= logging.INFO
     if verbose:
         logging.getLogger("meshreducer").setLevel(logging.INFO)
-    # a first run's workers start now, loading their kernels while the folders are read
+    # a first run's workers start now, importing what they need while the folders are read
     early = backend == "process" and not dry_run
     with b.early_pool(out, jobs) if early else contextlib.nullcontext() as pool:
         try:

@@ -113,8 +113,8 @@ def default_jobs() -> int:
 
 def early_pool(out: str | os.PathLike[str], jobs: int | None = None) -> ProcessPool:
     """A pool for `run_batch`, its workers already starting when `out` has no manifest (a first run,
-    which makes every model): their imports and kernel loads (1-1.5 s) then overlap the reading of the
-    folders (0.6 s for the bench's 200 models). A later run starts its workers only for models that
+    which makes every model): their imports (0.7 s) then overlap the reading of the folders (0.6-1.1 s
+    for the bench's 200 models); the kernels load with their first model. A later run starts its workers only for models that
     changed, so that an unchanged folder costs no worker."""
     pool = ProcessPool(jobs or default_jobs())
     if not (Path(out) / MANIFEST).is_file():
@@ -188,10 +188,8 @@ def run_batch(
         if tasks and backend == "dask":
             run_on_dask(tasks, jobs, scheduler, on_record)
         elif tasks:
-            with contextlib.ExitStack() as own:
-                if pool is None:
-                    pool = own.enter_context(ProcessPool(min(jobs, len(tasks))))
-                pool.run(tasks, on_record)
+            with contextlib.nullcontext(pool) if pool else ProcessPool(min(jobs, len(tasks))) as workers:
+                workers.run(tasks, on_record)
         if plan.facts is not None and plan.out.is_dir():
             plan.facts.save()
     result = BatchResult([outcomes[m.id] for m in plan.models if m.id in outcomes], 0.0)

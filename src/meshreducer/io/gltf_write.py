@@ -440,7 +440,7 @@ class _Document:
                 raise MeshFormatError(f"animation {animation.name!r} has non-finite {target} keys", self.path)
             values32 = values.astype(np.float32)
             keeps, steps = _keys_to_write(values32, jumps)
-            every = keeps.all(axis=1)
+            every = keeps.all(axis=1)  # (a full track as a view: a boolean gather of each cost 2 ms more)
             for bone in range(len(skeleton)):  # per channel: tens of bones
                 keep = keeps[bone]
                 key = b"" if every[bone] else keep.tobytes()
