@@ -198,3 +198,24 @@ def test_a_change_in_a_module_a_kernel_calls_into_compiles_the_kernel_anew(tmp_p
     assert marker in text
     geometry.write_text(text.replace(marker, marker + "    return 7\n"))
     assert probe() is True, "the kernel in wedges.py ran its stale cached code"
+
+
+BLAS_PROBE = """
+import json, sys
+import numpy as np
+import numba
+from meshreducer import geometry as k
+k.canonical_bits(np.int64(5))
+loaded_scipy = "scipy.linalg" in sys.modules
+dot = numba.njit(lambda a, b: np.dot(a, b))(np.eye(2), np.ones(2))  # numba's BLAS, asked for
+print(json.dumps({"scipy_linalg_before_blas": loaded_scipy, "dot": dot.tolist()}))
+"""
+
+
+def test_a_kernel_loads_without_numbas_blas_probe_and_blas_still_works_when_asked(tmp_path):
+    pytest.importorskip("scipy.linalg", reason="the probe only costs anything where scipy is installed")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    run = subprocess.run([sys.executable, "-c", BLAS_PROBE], env=env, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    result = json.loads(run.stdout)
+    assert result == {"scipy_linalg_before_blas": False, "dot": [1.0, 1.0]}

@@ -101,8 +101,36 @@ def _stamp_kernels_by_package() -> None:
     ]
 
 
+def _skip_blas_probe() -> None:
+    """Import numba's array maths without its BLAS probe.
+
+    Where scipy is installed, that module imports scipy.linalg to learn whether BLAS is there. The
+    first kernel of every process, compiled or loaded from the cache, imports the module, and that
+    probe cost 0.38 s of a warm `reduce` (cProfile of `meshreducer reduce` on the goblin, this
+    2-core machine). No kernel of ours calls BLAS. The one function that consults the probe's answer
+    falls back to a plain loop, and numba's linear algebra still imports scipy when it is used."""
+    import sys
+
+    if "numba.np.arraymath" in sys.modules or "scipy.linalg" in sys.modules:
+        return  # imported already: nothing left to save
+    from numba.np import linalg
+
+    probe = linalg.ensure_blas
+
+    def not_probed() -> None:
+        raise ImportError("BLAS not probed")
+
+    linalg.ensure_blas = not_probed
+    try:
+        from numba.np import arraymath
+    finally:
+        linalg.ensure_blas = probe
+    arraymath.ensure_blas = probe
+
+
 _cache_fallback()
 _stamp_kernels_by_package()
+_skip_blas_probe()
 
 jit = functools.partial(numba.njit, cache=True, nogil=True)
 
@@ -112,9 +140,13 @@ kernel = jit(error_model="numpy")
 # the loops over candidates and collapses: without reference counting (they allocate nothing; their
 # callers pass scratch space), which had cost a fifth of their time in atomic increments and decrements
 loop_kernel = jit(error_model="numpy", _nrt=False)
-# numba passes every array argument of a call with its reference count taken and dropped: the
-# per-collapse helpers are inlined into their loops instead
-inline_kernel = jit(error_model="numpy", inline="always")
+# the per-collapse helpers: a numba call that passes arrays costs as much as a helper's work, so LLVM
+# is told to inline them into their loops. Compiled once each, rather than typed anew into every caller
+# (numba's own inline="always"), they cut the first run's simplify kernels of a goblin `reduce` from 55
+# to 48 s, and the loops ran in the same time (bunny to 10% and the 900k mesh to 2%, best of 3, side by
+# side; this 2-core machine). numba compiles each with the flags of its first caller: in the loops,
+# without reference counting.
+inline_kernel = jit(error_model="numpy", forceinline=True)
 
 
 class _CompileLog(event.Listener):

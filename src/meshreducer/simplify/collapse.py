@@ -30,7 +30,7 @@ import math
 
 import numpy as np
 
-from .._jit import inline_kernel, kernel, loop_kernel
+from .._jit import inline_kernel, jit, kernel, loop_kernel
 from .quadrics import QN, REGULARIZE, attribute_error, edge_cost, quadric_error, reduce_pair, solve
 from .topology import BORDER, COMPLEX, LOCKED, MANIFOLD, OPEN_BORDER, SEAM, fill_corner_lists, find_root
 from .weights import blend_coefficients, blend_links, same_links, skin_shift
@@ -235,7 +235,9 @@ def prune(v, adjacency, tri_alive):
     vcount[v] = n
 
 
-@inline_kernel
+# numba inlines this one itself: it returns a view, which a function without reference counting (as
+# it would be, compiled for the collapse loop) cannot
+@jit(error_model="numpy", inline="always")
 def _gather(v, adjacency, tri_alive):
     """The live corners of v: its list, pruned, as a view."""
     vfirst, vcount, adj = adjacency
