@@ -215,7 +215,9 @@ print(json.dumps({"scipy_linalg_before_blas": loaded_scipy, "dot": dot.tolist()}
 def test_a_kernel_loads_without_numbas_blas_probe_and_blas_still_works_when_asked(tmp_path):
     pytest.importorskip("scipy.linalg", reason="the probe only costs anything where scipy is installed")
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
-    run = subprocess.run([sys.executable, "-c", BLAS_PROBE], env=env, capture_output=True, text=True, timeout=300)
+    run = subprocess.run(
+        [sys.executable, "-c", BLAS_PROBE], env=env, capture_output=True, text=True, timeout=300
+    )
     assert run.returncode == 0, run.stderr
     result = json.loads(run.stdout)
     assert result == {"scipy_linalg_before_blas": False, "dot": [1.0, 1.0]}
