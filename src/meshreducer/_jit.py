@@ -142,10 +142,11 @@ kernel = jit(error_model="numpy")
 loop_kernel = jit(error_model="numpy", _nrt=False)
 # the per-collapse helpers: a numba call that passes arrays costs as much as a helper's work, so LLVM
 # is told to inline them into their loops. Compiled once each, rather than typed anew into every caller
-# (numba's own inline="always"), they cut the first run's simplify kernels of a goblin `reduce` from 55
-# to 48 s, and the loops ran in the same time (bunny to 10% and the 900k mesh to 2%, best of 3, side by
-# side; this 2-core machine). numba compiles each with the flags of its first caller: in the loops,
-# without reference counting.
+# (numba's own inline="always"), they cut the compile time of a goblin `reduce`'s simplify kernels
+# from 67.2 and 67.9 s to 63.2 and 57.1 s (empty cache, two rounds alternating with the old way; this
+# 2-core machine), and the loops ran in the same time (bunny to 10% and the 900k mesh to 2%, best of 3,
+# side by side). numba compiles each with the flags of its first caller: in the loops, without
+# reference counting.
 inline_kernel = jit(error_model="numpy", forceinline=True)
 
 
