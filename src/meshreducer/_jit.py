@@ -15,6 +15,12 @@ collapse.py and quadrics.py), so a change there left a stale kernel in use. Our 
 therefore that of every kernel module of the package together (`_kernel_sources_stamp`): a change to
 any of them, or a new version installed, compiles them all anew.
 
+numba types a constant as its literal value (``Literal[int](0)``), and a kernel called with one is
+compiled for that value, even where the variable becomes an int64 later (a counter that starts at
+0): type inference passes through the literal first, and each pass compiles what it sees. Such
+variables therefore start as ``np.int64(0)``; the duplicates had cost about 6 s of the demo's first
+run.
+
 A kernel missing from the cache is compiled on first use, which takes seconds. Each such compile is
 logged to the ``meshreducer.kernels`` logger (INFO ``compiling NAME`` when it starts, DEBUG
 ``compiled NAME in S s`` when it ends; nested kernels are part of their caller), so that a front end

@@ -131,7 +131,11 @@ def pose_frames(keys, sampling, euler, order, parents, reference_inverse, world,
             local[3, 3] = 1.0
             p = parents[b]
             if p < 0:
-                world[t, b] = local
+                # element by element: an array assignment makes numba compile its shape-mismatch
+                # message too, which took 3.7 s of the demo's first run
+                for r in range(4):
+                    for c in range(4):
+                        world[t, b, r, c] = local[r, c]
             else:
                 _compose(world[t, p], local, world[t, b])
             _compose(world[t, b], reference_inverse[b], skin[t, b])

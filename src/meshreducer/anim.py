@@ -323,7 +323,9 @@ def _evaluate(
         True,
         order,
         parents,
-        np.broadcast_to(np.eye(4), (b, 4, 4)),
+        # a contiguous array like the one of the call below, not a broadcast view: a read-only view is
+        # another type to numba, and pose_frames was compiled a second time for it (2-6 s)
+        np.tile(np.eye(4), (b, 1, 1)),
         reference,
         np.empty_like(reference),
     )

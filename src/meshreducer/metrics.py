@@ -188,7 +188,7 @@ def _median_split_order(centroids, first_leaf):
                     x = centroids[perm[i], k]
                     lo0[k] = min(lo0[k], x)
                     hi0[k] = max(hi0[k], x)
-            axis = 0
+            axis = np.int64(0)  # (not a literal 0: see `_jit`)
             for k in range(1, 3):
                 if hi0[k] - lo0[k] > hi0[axis] - lo0[axis]:
                     axis = k

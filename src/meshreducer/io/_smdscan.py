@@ -429,17 +429,18 @@ def _scan(buf, comments, status, nodes, skeleton, times, mat_span, triangles, ve
     cap_node, cap_bone, cap_time = node_id.shape[0], sk_time.shape[0], time_val.shape[0]
     cap_tri, cap_vertex, cap_redo = tri_mat.shape[0], v_parent.shape[0], redo.shape[0]
     cap_link = l_bone.shape[0]
-    nn = ns = nt = nm = ntri = nv = nl = nr = 0  # rows filled (nodes, bone lines, times, ...; see `Scan`)
+    # rows filled (nodes, bone lines, times, ...; see `Scan`); int64 rather than literal 0 (see `_jit`)
+    nn = ns = nt = nm = ntri = nv = nl = nr = np.int64(0)
     cur_time = 0
     have_time = False
     state = BEFORE_VERSION
     corner = 0  # vertex lines read of the current triangle
     block_line = 0
-    last_mat = -1
+    last_mat = np.int64(-1)
     code = E_OK
     arg = arg2 = 0
     line = 0
-    nxt_line = 0  # where the next line starts; n + 1 after the last one
+    nxt_line = np.int64(0)  # where the next line starts; n + 1 after the last one
     while nxt_line <= n and code == E_OK:
         pos = nxt_line
         # The line's end, refusing the control bytes no text file holds (all but tab, LF, VT, FF, CR).

@@ -15,7 +15,7 @@ import enum
 import numpy as np
 
 from .._jit import inline_kernel, kernel, loop_kernel, prefetch
-from .collapse import MAX_CORNERS, State, evaluate_edge, prune, try_collapse
+from .collapse import MAX_CORNERS, State, evaluate_edge, prune, try_collapse, unknown_edge
 from .quadrics import rank_cost
 from .topology import MANIFOLD
 
@@ -95,7 +95,16 @@ def rank_span(
                     cost = rank_cost(v, x, pos, q, kind, normalize)
                 else:
                     r = evaluate_edge(
-                        v, x, mesh, adjacency, quadrics, vertices, acc, False, relaxed, (-1, -1, -1)
+                        v,
+                        x,
+                        mesh,
+                        adjacency,
+                        quadrics,
+                        vertices,
+                        acc,
+                        np.bool_(False),
+                        relaxed,
+                        unknown_edge(),
                     )
                     if not r[0]:
                         counters[RankCount.FORBIDDEN] += 1
@@ -302,9 +311,9 @@ def run_collapses(
                             quadrics,
                             vertices,
                             acc,
-                            False,
+                            np.bool_(False),
                             st[State.RELAXED],
-                            (-1, -1, -1),
+                            unknown_edge(),
                         )
                         if not r[0]:
                             continue

@@ -255,7 +255,15 @@ def rebuild_adjacency(tri_pos, tri_alive, adjacency, st):
 # ---------------------------------------------------------------- evaluating a collapse
 
 
-# inlined into its callers: a call passing seventeen arrays cost more than the evaluation itself
+@inline_kernel
+def unknown_edge():
+    """The `known` of `evaluate_edge` when the edge's triangles are still to be found."""
+    return np.int64(-1), np.int64(-1), np.int64(-1)
+
+
+# inlined into its callers: a call passing seventeen arrays cost more than the evaluation itself. Its
+# callers pass `full` and `known` as a bool and int64s, not literals (see `_jit`), so that it is
+# compiled once; LLVM still folds the constants of each call once it is inlined.
 @inline_kernel
 def evaluate_edge(a, b, mesh, adjacency, quadrics, vertices, acc, full, relaxed, known):
     """The best allowed collapse of edge a-b; `full` also finds the edge's triangles and wedges.
@@ -315,7 +323,9 @@ def evaluate_edge(a, b, mesh, adjacency, quadrics, vertices, acc, full, relaxed,
             aq, att, scale, ws0, wd0, 1.0, x, y, z
         ):
             wd0, wd1 = wd1, wd0
-        return _costed(quadrics, s, d, x, y, z, 1.0, nt, t0, t1, (ws0, wd0, ws0, wd1, 1), acc)
+        return _costed(
+            quadrics, s, d, x, y, z, np.float64(1.0), nt, t0, t1, (ws0, wd0, ws0, wd1, np.int64(1)), acc
+        )
     seam_edge = split_a or split_b
     ab = collapse_rule(ka, kb, nt, seam_edge, relaxed, flags[a])
     ba = collapse_rule(kb, ka, nt, seam_edge, relaxed, flags[b])
@@ -623,9 +633,11 @@ def try_collapse(a, b, mesh, adjacency, quadrics, vertices, links, st, sf, max_e
     if beside and _leaves_span(bufa, bufb, tri_pos, lo, hi):
         st[State.DEFERRED] += 1  # the neighbourhood reaches the other span: a later pass does it
         return -1
-    nt = 0
-    t0 = -1
-    t1 = -1
+    # int64 from the start, not literals (see `_jit`): evaluate_edge had been compiled for (0, -1, -1)
+    # as well, 3 s of a first run
+    nt = np.int64(0)
+    t0 = np.int64(-1)
+    t1 = np.int64(-1)
     for i in range(bufa.shape[0]):
         t = bufa[i] // 3
         if tri_pos[3 * t] == b or tri_pos[3 * t + 1] == b or tri_pos[3 * t + 2] == b:
@@ -634,7 +646,9 @@ def try_collapse(a, b, mesh, adjacency, quadrics, vertices, links, st, sf, max_e
             else:
                 t1 = t
             nt += 1
-    r = evaluate_edge(a, b, mesh, adjacency, quadrics, vertices, acc, True, st[State.RELAXED], (nt, t0, t1))
+    r = evaluate_edge(
+        a, b, mesh, adjacency, quadrics, vertices, acc, np.bool_(True), st[State.RELAXED], (nt, t0, t1)
+    )
     ok, _, error, s, d, x, y, z, _, nt, t0, t1, ws0, _, ws1, _ = r
     if not ok:
         st[State.REJ_RULE] += 1
