@@ -221,3 +221,49 @@ def test_a_kernel_loads_without_numbas_blas_probe_and_blas_still_works_when_aske
     assert run.returncode == 0, run.stderr
     result = json.loads(run.stdout)
     assert result == {"scipy_linalg_before_blas": False, "dot": [1.0, 1.0]}
+
+
+# The demo's path on an empty cache (the sample's files read back, simplified with its poses, measured
+# in them), every compile of a kernel of ours noted with its argument types as numba saw them.
+ONE_COMPILE_PROBE = """
+import json, sys, tempfile
+from numba.core import event, types
+import meshreducer
+from meshreducer import metrics, sample
+
+compiled = {}
+class Noted(event.Listener):
+    def on_start(self, ev):
+        pass
+    def on_end(self, ev):
+        f = ev.data["dispatcher"].py_func
+        name = f"{f.__module__}.{f.__qualname__}"
+        if name.startswith("meshreducer."):
+            compiled.setdefault(name, []).append([str(a) for a in ev.data["args"]])
+            compiled[name][-1].append(str(tuple(types.unliteral(a) for a in ev.data["args"])))
+event.register("numba:compile", Noted())
+paths = sample.write(tempfile.mkdtemp())
+model = meshreducer.load(paths["reference"])
+model.animations = meshreducer.load(paths["animation"]).animations
+lod = meshreducer.simplify(model, ratio=0.25)
+metrics.posed_distance(model, lod, frames=2, samples=2000)
+print(json.dumps(compiled))
+"""
+
+
+def test_a_first_run_compiles_each_kernel_once_per_type_not_once_per_constant(tmp_path):
+    """numba compiles a kernel called with a constant for its literal value; where the variable is an
+    int64 a moment later that is a second compile of the same code, seconds of a first run each."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    run = subprocess.run(
+        [sys.executable, "-c", ONE_COMPILE_PROBE], env=env, capture_output=True, text=True, timeout=900
+    )
+    assert run.returncode == 0, run.stderr
+    compiled = json.loads(run.stdout.splitlines()[-1])
+    assert "meshreducer.simplify.collapse.evaluate_edge" in compiled  # the probe reached the engine
+    twice = {
+        name: [args[:-1] for args in variants]
+        for name, variants in compiled.items()
+        if len({args[-1] for args in variants}) < len(variants)
+    }
+    assert twice == {}
