@@ -15,7 +15,7 @@ import enum
 import numpy as np
 
 from .._jit import inline_kernel, kernel, loop_kernel, prefetch
-from .collapse import MAX_CORNERS, State, evaluate_edge, prune, try_collapse, unknown_edge
+from .collapse import MAX_CORNERS, State, prune, rank_edge, try_collapse
 from .quadrics import rank_cost
 from .topology import MANIFOLD
 
@@ -94,18 +94,7 @@ def rank_span(
                 if plain and (kind[v] == MANIFOLD or kind[x] == MANIFOLD):
                     cost = rank_cost(v, x, pos, q, kind, normalize)
                 else:
-                    r = evaluate_edge(
-                        v,
-                        x,
-                        mesh,
-                        adjacency,
-                        quadrics,
-                        vertices,
-                        acc,
-                        np.bool_(False),
-                        relaxed,
-                        unknown_edge(),
-                    )
+                    r = rank_edge(v, x, mesh, adjacency, quadrics, vertices, acc, relaxed)
                     if not r[0]:
                         counters[RankCount.FORBIDDEN] += 1
                         continue
@@ -303,18 +292,7 @@ def run_collapses(
                     if plain and (kind[d] == MANIFOLD or kind[v] == MANIFOLD):
                         cost = rank_cost(d, v, pos, q, kind, normalize)
                     else:
-                        r = evaluate_edge(
-                            d,
-                            v,
-                            mesh,
-                            adjacency,
-                            quadrics,
-                            vertices,
-                            acc,
-                            np.bool_(False),
-                            st[State.RELAXED],
-                            unknown_edge(),
-                        )
+                        r = rank_edge(d, v, mesh, adjacency, quadrics, vertices, acc, st[State.RELAXED])
                         if not r[0]:
                             continue
                         cost = r[1]

@@ -256,9 +256,10 @@ def rebuild_adjacency(tri_pos, tri_alive, adjacency, st):
 
 
 @inline_kernel
-def unknown_edge():
-    """The `known` of `evaluate_edge` when the edge's triangles are still to be found."""
-    return np.int64(-1), np.int64(-1), np.int64(-1)
+def rank_edge(a, b, mesh, adjacency, quadrics, vertices, acc, relaxed):
+    """`evaluate_edge` for ranking: the edge's triangles still to be found, its wedges not wanted."""
+    unknown = (np.int64(-1), np.int64(-1), np.int64(-1))
+    return evaluate_edge(a, b, mesh, adjacency, quadrics, vertices, acc, np.bool_(False), relaxed, unknown)
 
 
 # inlined into its callers: a call passing seventeen arrays cost more than the evaluation itself. Its
