@@ -16,10 +16,11 @@ therefore that of every kernel module of the package together (`_kernel_sources_
 any of them, or a new version installed, compiles them all anew.
 
 numba types a constant as its literal value (``Literal[int](0)``), and a kernel called with one is
-compiled for that value, even where the variable becomes an int64 later (a counter that starts at
-0): type inference passes through the literal first, and each pass compiles what it sees. Such
-variables therefore start as ``np.int64(0)``; the duplicates had cost about 6 s of the demo's first
-run.
+compiled for that value: once more per constant passed, and once more even where the variable is an
+int64 a moment later (a counter that starts at 0; type inference passes through the literal first,
+and each pass compiles what it sees). Such variables therefore start as ``np.int64(0)``, and
+constant arguments are passed as ``np.int64``, ``np.float64`` or ``np.bool_``; the duplicates had
+cost about 6 s of the demo's first run.
 
 A kernel missing from the cache is compiled on first use, which takes seconds. Each such compile is
 logged to the ``meshreducer.kernels`` logger (INFO ``compiling NAME`` when it starts, DEBUG
@@ -33,6 +34,7 @@ import functools
 import hashlib
 import logging
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -115,8 +117,6 @@ def _skip_blas_probe() -> None:
     probe cost 0.38 s of a warm `reduce` (cProfile of `meshreducer reduce` on the goblin, this
     2-core machine). No kernel of ours calls BLAS. The one function that consults the probe's answer
     falls back to a plain loop, and numba's linear algebra still imports scipy when it is used."""
-    import sys
-
     if "numba.np.arraymath" in sys.modules or "scipy.linalg" in sys.modules:
         return  # imported already: nothing left to save
     from numba.np import linalg

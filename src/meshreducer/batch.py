@@ -114,8 +114,8 @@ def default_jobs() -> int:
 def early_pool(out: str | os.PathLike[str], jobs: int | None = None) -> ProcessPool:
     """A pool for `run_batch`, its workers already starting when `out` has no manifest (a first run,
     which makes every model): their imports (0.7 s) then overlap the reading of the folders (0.6-1.1 s
-    for the bench's 200 models); the kernels load with their first model. A later run starts its workers only for models that
-    changed, so that an unchanged folder costs no worker."""
+    for the bench's 200 models); the kernels load with their first model. A later run starts its
+    workers only for models that changed, so that an unchanged folder costs no worker."""
     pool = ProcessPool(jobs or default_jobs())
     if not (Path(out) / MANIFEST).is_file():
         pool.start()
@@ -188,7 +188,9 @@ def run_batch(
         if tasks and backend == "dask":
             run_on_dask(tasks, jobs, scheduler, on_record)
         elif tasks:
-            with contextlib.nullcontext(pool) if pool else ProcessPool(min(jobs, len(tasks))) as workers:
+            # the caller's pool stays open for the caller to close; one made here is closed here
+            own = ProcessPool(min(jobs, len(tasks))) if pool is None else contextlib.nullcontext(pool)
+            with own as workers:
                 workers.run(tasks, on_record)
         if plan.facts is not None and plan.out.is_dir():
             plan.facts.save()
