@@ -269,6 +269,21 @@ def test_wrong_usage_is_one_line_and_status_2(tmp_path: Path, args: tuple, messa
     assert not (tmp_path / "out").exists()
 
 
+def test_dask_not_installed_is_a_usage_error(tmp_path: Path, monkeypatch) -> None:
+    import importlib.util
+
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "distributed" else find_spec(name, *a)
+    )
+    (tmp_path / "src").mkdir()
+    r = _in_process(str(tmp_path / "src"), "-o", str(tmp_path / "out"), "--ratio", "0.5", "--backend", "dask")
+    assert r.exit_code == 2, r.output
+    lines = stderr_lines(r.stderr)
+    assert len(lines) == 1 and "needs Dask distributed: pip install 'meshreducer[dask]'" in lines[0], lines
+    assert not (tmp_path / "out").exists()
+
+
 def test_output_folder_must_not_be_a_source(tmp_path: Path) -> None:
     (tmp_path / "src").mkdir()
     r = _in_process(str(tmp_path / "src"), "-o", str(tmp_path / "src"), "--ratio", "0.5")
@@ -457,11 +472,18 @@ def test_a_crashing_worker_fails_only_its_model(clean, tmp_path: Path) -> None:
     assert {a for a, _ in jobs.values()} == {"skip"}
 
 
-def test_a_crashing_dask_worker_fails_only_its_model(clean, tmp_path: Path, monkeypatch) -> None:
+@pytest.mark.parametrize(
+    "jobs",
+    [
+        pytest.param(2, id="handed-out"),  # 4 models on 2 workers: a model per thread from the batch
+        pytest.param(1, id="queued"),  # more than 2 a thread: in the scheduler's queue, all at once
+    ],
+)
+def test_a_crashing_dask_worker_fails_only_its_model(clean, tmp_path: Path, monkeypatch, jobs) -> None:
     # Dask's nanny restarts a worker that dies and the scheduler retries its task elsewhere; after
     # allowed-failures + 1 deaths the task fails with KilledWorker. The others must all be made, as
-    # the pool makes them (a model queued on a worker that died is suspect to Dask too: the batch
-    # gives each worker only the model it runs).
+    # the pool makes them (a model queued on a worker that died is suspect to Dask too: each worker
+    # holds only the model it runs, whether the batch or the scheduler holds the rest).
     pytest.importorskip(
         "dask.distributed", reason="Dask is an optional extra: pip install 'meshreducer[dask]'"
     )
@@ -471,7 +493,7 @@ def test_a_crashing_dask_worker_fails_only_its_model(clean, tmp_path: Path, monk
     monkeypatch.setenv(b.CRASH_HOOK, "ref.SMD")  # the workers the LocalCluster spawns inherit it
     with dask.config.set({"distributed.scheduler.allowed-failures": 1}):  # two deaths, not four: time
         result = b.run_batch(
-            b.plan_batch([source], out, _settings()), jobs=2, backend="dask", keep_going=True
+            b.plan_batch([source], out, _settings()), jobs=jobs, backend="dask", keep_going=True
         )
     status = {o.model.id: o.status for o in result.outcomes}
     assert status == {

@@ -3,9 +3,9 @@
 - **The process pool** (`ProcessPool`): one model at a time per worker, so that a worker that dies
   (a crash, the kernel's out-of-memory killer) fails only its model and is replaced. Each worker is a
   fresh interpreter that loads the kernels once and then takes many models.
-- **Dask** (`run_on_dask`): a ``LocalCluster`` of single-threaded worker processes on 127.0.0.1, or the
+- **Dask** (`DaskPool`): a ``LocalCluster`` of single-threaded worker processes on 127.0.0.1, or the
   scheduler at an address (workers must see the same file system). At most as many tasks are handed
-  to the cluster as it has threads, so that each worker holds only the model it is making: Dask marks
+  to the workers as they have threads, so that each worker holds only the model it is making: Dask marks
   every task a dying worker held as suspect, and fails a task that was on 4 workers that died
   (``distributed.scheduler.allowed-failures``), which would fail a model that only waited beside one
   that crashes.
@@ -14,13 +14,16 @@
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import logging
 import os
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
+import uuid
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -30,7 +33,7 @@ from . import __version__
 from ._batch_cache import Job
 from ._batch_plan import Plan
 from ._batch_settings import BatchUsageError
-from ._batch_worker import Task, run_task
+from ._batch_worker import Task, prepare, run_task
 
 
 def make_task(plan: Plan, job: Job, thumbnails: bool) -> Task:
@@ -114,10 +117,7 @@ def _worker_entry(fd: int) -> None:
     """The worker process's start (``python -c``): its end of the socket pair is file descriptor `fd`."""
     from multiprocessing.connection import Connection
 
-    # what every task needs, imported before the first one is asked for (0.7 s on 2 cores): a pool
-    # started early does it while the batch process reads the folders
-    from . import io, lod, metrics, simplify  # noqa: F401
-
+    prepare()
     _worker_main(Connection(fd))
 
 
@@ -254,59 +254,133 @@ class ProcessPool:
                 w.conn.close()
 
 
-def run_on_dask(
-    tasks: list[Task], jobs: int, scheduler: str | None, on_record: Callable[[Task, dict], bool]
-) -> None:
-    """The same tasks on Dask distributed: a LocalCluster of `jobs` single-threaded worker processes
-    on 127.0.0.1, or the scheduler at `scheduler`."""
-    try:
-        from dask.distributed import Client, LocalCluster, as_completed
-    except ImportError:
-        raise BatchUsageError(
-            "--backend dask needs Dask distributed: pip install 'meshreducer[dask]'"
-        ) from None
-    with contextlib.ExitStack() as stack:
-        if scheduler:
+class DaskPool:
+    """The same tasks on Dask distributed: a LocalCluster of `jobs` single-threaded worker processes on
+    127.0.0.1, or the scheduler at `scheduler`. The same interface as `ProcessPool`.
+
+    `start` connects in a thread of its own: the import of distributed (0.6 s) and a LocalCluster's
+    start (0.8 s, 2 cores) then overlap the reading of the folders, as a process pool's imports do.
+
+    How many tasks the cluster holds (see the module docstring): our own LocalCluster gets a batch of
+    more than two tasks per thread all at once, and its scheduler, with ``worker-saturation`` 1.0,
+    keeps them in its own queue and hands a worker its next model the moment one ends (with the
+    next one handed out from here, a round trip per model, the workers stood idle 4.0-4.2 s of the
+    bench's 200 models; queued, 1.2-1.3 s). Dask queues only tasks of a group larger than twice
+    the cluster's threads, so a smaller batch, and any batch on a scheduler whose configuration is
+    not ours, is handed out here, a model per thread.
+    """
+
+    def __init__(self, jobs: int, scheduler: str | None = None):
+        if importlib.util.find_spec("distributed") is None:
+            raise BatchUsageError("--backend dask needs Dask distributed: pip install 'meshreducer[dask]'")
+        self.jobs = jobs
+        self.scheduler = scheduler
+        self._stack = contextlib.ExitStack()
+        self._thread: threading.Thread | None = None
+        self._client: Any = None
+        self._error: BaseException | None = None
+
+    def start(self) -> None:
+        """Begin connecting, in the background."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._connect, name="meshreducer-dask", daemon=True)
+            self._thread.start()
+
+    def _connect(self) -> None:
+        try:
+            self._client = self._open()
+        except BaseException as e:  # raised in the batch's own thread, by `client`
+            self._error = e
+
+    def _open(self) -> Any:
+        from dask.distributed import Client, LocalCluster
+
+        if self.scheduler:
             try:
-                client = stack.enter_context(Client(scheduler, timeout="20s"))
+                client = Client(self.scheduler, timeout="20s", set_as_default=False)
             except OSError as e:
-                raise BatchUsageError(f"cannot reach the Dask scheduler at {scheduler}: {e}") from None
+                raise BatchUsageError(f"cannot reach the Dask scheduler at {self.scheduler}: {e}") from None
         else:
             import dask
 
-            # The cluster is ours and short-lived: without the statistical profiler, which samples every
-            # worker thread's stack every 10 ms (the simplifier, much of it Python, ran 1.6x slower),
-            # nor the memory trimming that fixes glibc's mmap threshold (each large temporary mapped
-            # and unmapped anew).
-            stack.enter_context(
-                dask.config.set(
-                    {
-                        "distributed.worker.profile.enabled": False,
-                        "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
-                    }
-                )
-            )
-            cluster = stack.enter_context(
-                LocalCluster(
-                    n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
+            # The cluster is ours and short-lived. No statistical profiler: it samples every worker
+            # thread's stack every 10 ms (the simplifier, much of it Python, ran 1.6x slower). No
+            # memory trimming that fixes glibc's mmap threshold (each large temporary mapped and
+            # unmapped anew). The watchdogs tick less often (on 2 cores the event loops' wake-ups
+            # are taken from the workers). The scheduler queues (the class docstring).
+            with dask.config.set(
+                {
+                    "distributed.worker.profile.enabled": False,
+                    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+                    "distributed.admin.tick.interval": "1s",
+                    "distributed.admin.system-monitor.interval": "5s",
+                    "distributed.worker.memory.monitor-interval": "1s",
+                    "distributed.scheduler.worker-saturation": 1.0,
+                }
+            ):
+                cluster = LocalCluster(
+                    n_workers=self.jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
                     dashboard_address=None, silence_logs=logging.ERROR,
-                )
-            )  # fmt: skip
-            client = stack.enter_context(Client(cluster))
+                )  # fmt: skip
+            self._stack.callback(cluster.close)
+            client = Client(cluster, set_as_default=False)
+        # closed from the batch's thread: a Client's context manager must be left in the thread that
+        # entered it
+        self._stack.callback(client.close)
+        client.run(prepare)
+        return client
+
+    def client(self) -> Any:
+        """The connected client (connecting first, if `start` was not called)."""
+        self.start()
+        assert self._thread is not None
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return self._client
+
+    def __enter__(self) -> DaskPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Disconnect (once connected): our own cluster ends."""
+        if self._thread is not None:
+            self._thread.join()
+        self._stack.close()
+
+    def run(self, tasks: list[Task], on_record: Callable[[Task, dict], bool]) -> None:
+        """As `ProcessPool.run`: a worker that dies fails its task (once Dask gives up retrying it)."""
+        from dask.distributed import as_completed
+
+        client = self.client()
+        batch = uuid.uuid4().hex  # keys of their own: a shared scheduler may run another batch too
         pending = deque(enumerate(tasks))
         running: dict[Any, Task] = {}
-        done = as_completed()
+        done = as_completed(loop=client.loop)
         stop = False
 
-        def hand_out() -> None:
-            # as many as the cluster has threads now (a scheduler's cluster may grow), at least `jobs`
-            room = max(jobs, sum(client.nthreads().values()))
-            while pending and not stop and len(running) < room:
-                i, t = pending.popleft()
-                future = client.submit(run_task, t, pure=False, key=f"meshreducer-batch-{i}-{t.model_id}")
+        def submit(items: list[tuple[int, Task]]) -> None:
+            keys = [f"meshreducer-batch-{batch}-{i}" for i, _ in items]
+            futures = client.map(run_task, [t for _, t in items], key=keys, pure=False)
+            for future, (_, t) in zip(futures, items, strict=True):
                 running[future] = t
                 done.add(future)
 
+        def hand_out() -> None:
+            if not pending or stop:
+                return
+            # as many as the cluster has threads now (a scheduler's cluster may grow), at least `jobs`
+            room = max(self.jobs, sum(client.nthreads().values()))
+            count = min(len(pending), room - len(running))
+            if count > 0:
+                submit([pending.popleft() for _ in range(count)])
+
+        if not self.scheduler and len(tasks) > 2 * self.jobs:
+            submit(list(pending))
+            pending.clear()
         hand_out()
         for future in done:
             task = running.pop(future)

@@ -77,6 +77,12 @@ def _capturing() -> Any:
         package.propagate = propagate
 
 
+def prepare() -> None:
+    """What every task needs, imported before a worker is handed its first (0.7 s on 2 cores): a pool
+    started early does it while the batch process reads the folders."""
+    from . import io, lod, metrics, simplify  # noqa: F401
+
+
 def run_task(task: Task) -> dict:
     """Make one model's LODs (or only its thumbnail); never raises for a bad file: the record says."""
     started = time.perf_counter()

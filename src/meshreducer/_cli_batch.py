@@ -275,8 +275,11 @@ def batch(
     if verbose:
         logging.getLogger("meshreducer").setLevel(logging.INFO)
     # a first run's workers start now, importing what they need while the folders are read
-    early = backend == "process" and not dry_run
-    with b.early_pool(out, jobs) if early else contextlib.nullcontext() as pool:
+    try:
+        early = b.early_pool(out, jobs, backend, scheduler) if not dry_run else contextlib.nullcontext()
+    except b.BatchUsageError as e:
+        raise click.UsageError(str(e)) from None
+    with early as pool:
         try:
             plan = b.plan_batch(sources, out, settings)
             if dry_run:

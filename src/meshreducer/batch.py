@@ -34,7 +34,7 @@ from typing import Any
 
 from ._batch_cache import Job, Manifest, cache_key, decide, freshness, sha256_file, thumbnail_path
 from ._batch_plan import AnimationRef, ModelPlan, OutputPlan, Plan, parse_qc, plan_batch
-from ._batch_pools import ProcessPool, make_task, run_on_dask
+from ._batch_pools import DaskPool, ProcessPool, make_task
 from ._batch_settings import (
     CRASH_HOOK,
     DELAY_HOOK,
@@ -111,12 +111,31 @@ def default_jobs() -> int:
         return os.cpu_count() or 1
 
 
-def early_pool(out: str | os.PathLike[str], jobs: int | None = None) -> ProcessPool:
-    """A pool for `run_batch`, its workers already starting when `out` has no manifest (a first run,
-    which makes every model): their imports (0.7 s) then overlap the reading of the folders (0.6-1.1 s
-    for the bench's 200 models); the kernels load with their first model. A later run starts its
-    workers only for models that changed, so that an unchanged folder costs no worker."""
-    pool = ProcessPool(jobs or default_jobs())
+def open_pool(
+    backend: str = "process", jobs: int | None = None, scheduler: str | None = None
+) -> ProcessPool | DaskPool:
+    """The workers a batch runs on (not started yet): `jobs` processes (all the cores by default), or
+    Dask (``backend="dask"``: a LocalCluster of `jobs` workers, or the scheduler at `scheduler`)."""
+    if backend not in ("process", "dask"):
+        raise BatchUsageError(f"unknown backend {backend!r} (process or dask)")
+    if jobs is not None and jobs < 1:
+        raise BatchUsageError("jobs must be at least 1")
+    jobs = jobs or default_jobs()
+    return DaskPool(jobs, scheduler) if backend == "dask" else ProcessPool(jobs)
+
+
+def early_pool(
+    out: str | os.PathLike[str],
+    jobs: int | None = None,
+    backend: str = "process",
+    scheduler: str | None = None,
+) -> ProcessPool | DaskPool:
+    """A pool for `run_batch` (`open_pool`), already starting when `out` has no manifest (a first run,
+    which makes every model): the workers' imports (0.7 s; Dask's import and cluster, 1.4 s) then
+    overlap the reading of the folders (0.6-1.1 s for the bench's 200 models); the kernels load with
+    the first model. A later run starts its workers only for models that changed, so that an unchanged
+    folder costs no worker."""
+    pool = open_pool(backend, jobs, scheduler)
     if not (Path(out) / MANIFEST).is_file():
         pool.start()
     return pool
@@ -132,21 +151,19 @@ def run_batch(
     keep_going: bool = False,
     report: str | os.PathLike[str] | None = None,
     on_outcome: Callable[[Outcome], None] | None = None,
-    pool: ProcessPool | None = None,
+    pool: ProcessPool | DaskPool | None = None,
 ) -> BatchResult:
     """Make the plan's models that are not unchanged (all with `force`); see the module docstring.
 
     Without `keep_going` no model is started after the first failure. `on_outcome` is called in this
     process for each model as it ends (skipped ones first). With `report`, the HTML report is written
-    there at the end (`meshreducer.report`) and every model gets its thumbnail. `pool`: the process
-    backend's workers, when the caller started them already (`early_pool`); else they are started here.
+    there at the end (`meshreducer.report`) and every model gets its thumbnail. `pool`: the workers,
+    when the caller opened them already (`early_pool`; `jobs`, `backend` and `scheduler` are then its);
+    else they are opened here, and closed.
     """
     started = time.perf_counter()
-    if backend not in ("process", "dask"):
-        raise BatchUsageError(f"unknown backend {backend!r} (process or dask)")
-    if jobs is not None and jobs < 1:
-        raise BatchUsageError("jobs must be at least 1")
-    jobs = jobs or default_jobs()
+    # the caller's pool stays open for the caller to close; one opened here is closed here
+    own = open_pool(backend, jobs, scheduler) if pool is None else contextlib.nullcontext(pool)
     manifest = Manifest(plan.out)
     thumbnails = report is not None
     decisions = decide(plan, manifest, force=force, thumbnails=thumbnails)
@@ -184,14 +201,9 @@ def run_batch(
         failed_once = failed_once or not ok
         return ok or keep_going
 
-    with lock:
-        if tasks and backend == "dask":
-            run_on_dask(tasks, jobs, scheduler, on_record)
-        elif tasks:
-            # the caller's pool stays open for the caller to close; one made here is closed here
-            own = ProcessPool(min(jobs, len(tasks))) if pool is None else contextlib.nullcontext(pool)
-            with own as workers:
-                workers.run(tasks, on_record)
+    with lock, own as workers:
+        if tasks:
+            workers.run(tasks, on_record)
         if plan.facts is not None and plan.out.is_dir():
             plan.facts.save()
     result = BatchResult([outcomes[m.id] for m in plan.models if m.id in outcomes], 0.0)
@@ -217,6 +229,7 @@ __all__ = [
     "AnimationRef",
     "BatchResult",
     "BatchUsageError",
+    "DaskPool",
     "Job",
     "Level",
     "LodOptions",
@@ -235,6 +248,7 @@ __all__ = [
     "early_pool",
     "freshness",
     "gltf_available",
+    "open_pool",
     "parse_qc",
     "plan_batch",
     "run_batch",
