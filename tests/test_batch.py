@@ -294,6 +294,27 @@ def test_default_jobs_are_the_cores_this_process_may_use() -> None:
     assert b.default_jobs() == len(os.sched_getaffinity(0))
 
 
+def test_a_worker_per_core_runs_on_a_core_of_its_own_and_fewer_move_freely() -> None:
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        pytest.skip("one core: nothing to pin")
+
+    def affinities(jobs: int) -> list[list[int]]:
+        with b.ProcessPool(jobs) as pool:
+            pool.start()
+            if jobs < len(cpus):
+                time.sleep(1.0)  # a worker pins itself as it starts, before its imports (0.7 s)
+            deadline = time.monotonic() + 15
+            while True:
+                seen = [sorted(os.sched_getaffinity(w.process.pid)) for w in pool.workers]
+                if all(len(a) == 1 for a in seen) or time.monotonic() > deadline or jobs < len(cpus):
+                    return seen
+                time.sleep(0.02)
+
+    assert sorted(a[0] for a in affinities(len(cpus))) == cpus
+    assert affinities(len(cpus) - 1) == [cpus] * (len(cpus) - 1)
+
+
 # ------------------------------------------------------------------------------------- pools and cache
 
 
