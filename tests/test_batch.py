@@ -315,6 +315,24 @@ def test_a_worker_per_core_runs_on_a_core_of_its_own_and_fewer_move_freely() -> 
     assert affinities(len(cpus) - 1) == [cpus] * (len(cpus) - 1)
 
 
+def _thread_cores() -> list[tuple[int, ...]]:
+    """The cores each thread of this process may run on (a function for Dask workers to run)."""
+    return sorted({tuple(sorted(os.sched_getaffinity(int(t)))) for t in os.listdir("/proc/self/task")})
+
+
+def test_our_dask_cluster_of_a_worker_per_core_runs_each_on_a_core_of_its_own() -> None:
+    pytest.importorskip("dask.distributed", reason="Dask is an optional extra")
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        pytest.skip("one core: nothing to pin")
+    with b.DaskPool(len(cpus)) as pool:
+        client = pool.client()
+        threads = client.run(_thread_cores)
+        task_thread = client.submit(_thread_cores, pure=False).result()
+    assert sorted(cores for each in threads.values() for cores in each) == [(c,) for c in cpus]
+    assert len(task_thread) == 1 and len(task_thread[0]) == 1
+
+
 # ------------------------------------------------------------------------------------- pools and cache
 
 

@@ -113,6 +113,19 @@ def _worker_main(conn) -> None:
         conn.send(("result", run_task(task)))
 
 
+def _cpus() -> list[int]:
+    """The cores this process may run on (none where the system does not say)."""
+    return sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+
+
+def _pin_threads(cpu: int) -> None:
+    """Run every thread of this process (a Dask worker's: its event loop and its task thread) on core
+    `cpu` alone; threads started later inherit it from the thread that starts them."""
+    for tid in os.listdir("/proc/self/task"):
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(int(tid), {cpu})
+
+
 def _worker_entry(fd: int, cpu: int | None = None) -> None:
     """The worker process's start (``python -c``): its end of the socket pair is file descriptor `fd`;
     it runs on core `cpu` alone when given (`ProcessPool`)."""
@@ -175,7 +188,7 @@ class ProcessPool:
     def __init__(self, jobs: int):
         self.jobs = jobs
         self.workers: list[_Worker] = []
-        cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+        cpus = _cpus()
         self.cpus: list[int | None] = list(cpus) if len(cpus) == jobs > 1 else [None] * jobs
 
     def _free_cpu(self) -> int | None:
@@ -287,6 +300,10 @@ class DaskPool:
     bench's 200 models; queued, 1.2-1.3 s). Dask queues only tasks of a group larger than twice
     the cluster's threads, so a smaller batch, and any batch on a scheduler whose configuration is
     not ours, is handed out here, a model per thread.
+
+    Our own cluster of a worker per core runs each worker on a core of its own, as `ProcessPool`
+    does: 12.15-13.71 s for the bench's 200 models against 12.67-13.77 s unpinned, three runs each,
+    alternated (2 cores, busy).
     """
 
     def __init__(self, jobs: int, scheduler: str | None = None):
@@ -347,6 +364,10 @@ class DaskPool:
         # entered it
         self._stack.callback(client.close)
         client.run(prepare)
+        cpus = _cpus()
+        if not self.scheduler and len(cpus) == self.jobs > 1:  # a core each, as `ProcessPool`
+            for address, cpu in zip(sorted(client.scheduler_info()["workers"]), cpus, strict=False):
+                client.run(_pin_threads, cpu, workers=[address])
         return client
 
     def client(self) -> Any:
