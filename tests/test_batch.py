@@ -358,6 +358,16 @@ def test_same_outputs_from_one_job_two_jobs_and_dask(clean: tuple[Path, Path], t
     assert (_outputs(out), _manifest(out)) == expected
 
 
+def test_a_quiet_batch_on_dask_prints_nothing(source: Path, tmp_path: Path) -> None:
+    # Dask's INFO lines about its cluster (33 of them) went through the CLI's handler
+    pytest.importorskip("dask.distributed", reason="Dask is an optional extra")
+    goblin = source / "source-goblin"
+    r = _cli(str(goblin), "-o", str(tmp_path / "out"), "--ratio", "0.5", "--backend", "dask", "-j", "2", "-q")
+    assert r.returncode == 0, r.stderr
+    assert (r.stdout, r.stderr) == ("", "")
+    assert (tmp_path / "out" / "Goblin_Reference_lod1.smd").is_file()
+
+
 def test_dask_on_a_named_scheduler(source: Path, tmp_path: Path) -> None:
     distributed = pytest.importorskip("dask.distributed", reason="Dask is an optional extra")
     goblin = source / "source-goblin"

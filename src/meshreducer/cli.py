@@ -48,11 +48,17 @@ from .model import Animation, Model
 @click.option("-v", "--verbose", is_flag=True, help="Log what the library does (warnings are always shown).")
 def main(verbose: bool) -> None:
     """Load, animate and simplify game models (Wavefront OBJ, Valve SMD, glTF 2.0) and make their LOD sets."""
-    logging.basicConfig(
-        level=logging.INFO if verbose else logging.WARNING,
-        format="meshreducer: %(levelname)s: %(message)s",
-        stream=sys.stderr,
-    )
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("meshreducer: %(levelname)s: %(message)s"))
+    handler.addFilter(_ours_or_warnings)
+    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, handlers=[handler])
+
+
+def _ours_or_warnings(record: logging.LogRecord) -> bool:
+    """What stderr shows: the package's records at the level asked for, other libraries' warnings and
+    errors only. Dask sets its own loggers to INFO when it is imported: a batch on Dask printed 33
+    lines of its cluster's comings and goings, even with -q."""
+    return record.levelno >= logging.WARNING or record.name.split(".", 1)[0] == "meshreducer"
 
 
 def describe(model: Model) -> dict:
