@@ -12,7 +12,8 @@
 - A second run over the unchanged folder against the first.
 - Peak memory: four copies of the 898,752-triangle mesh (make_bigmesh.py), --jobs 2, 3 levels: the sum
   of the resident sets of the batch process and its workers, sampled every 20 ms.
-- Dask: a LocalCluster of 2 workers (--backend dask) against the process pool, same folder.
+- Dask: a LocalCluster of 2 workers (--backend dask) against the process pool, same folder, the best of
+  `--rounds` runs against the pool's best.
 
 Kernels are compiled (and the page cache warmed) by a small run first, which is not measured.
 """
@@ -240,17 +241,26 @@ def main() -> None:
             except ImportError:
                 notes.append("Dask is not installed (pip install 'meshreducer[dask]'): its line is left out")
             else:
-                walls["dask"], _ = dask, _ = batch(
-                    src, scratch / "dask", "--ratio", LEVELS, "-j", "2", "--backend", "dask"
-                )
+                # as many rounds as the pool's, the best of them: the pool's figure is a best of rounds
+                dasks = []
+                for r in range(args.rounds):
+                    dasks.append(
+                        batch(src, scratch / f"dask-{r}", "--ratio", LEVELS, "-j", "2", "--backend", "dask")[
+                            0
+                        ]
+                    )
+                    shutil.rmtree(scratch / f"dask-{r}")
+                walls["dask"] = dask = min(dasks)
                 rows.append(
                     (
-                        "Dask LocalCluster 2 workers / process pool",
+                        f"Dask LocalCluster 2 workers / process pool (best of {args.rounds})",
                         f"{dask:.1f} s vs {two:.1f} s",
                         f"{dask / two:.2f}x",
                         "<= 1.3x",
                     )
                 )
+                if args.rounds > 1:
+                    notes.append("every round, Dask: " + ", ".join(f"{t:.1f}" for t in dasks) + " s")
         if "reduce" in parts:
             walls["single"], _ = single, _ = batch(src, scratch / "single", "--ratio", "0.5", "-j", "2")
             plan = b.plan_batch([src], scratch / "unused", b.Settings((b.Level(ratio=0.5),)))
