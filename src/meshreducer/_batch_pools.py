@@ -113,17 +113,26 @@ def _worker_main(conn) -> None:
         conn.send(("result", run_task(task)))
 
 
-def _cpus() -> list[int]:
+def cores() -> list[int]:
     """The cores this process may run on (none where the system does not say)."""
     return sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
 
 
+def _cores_to_pin(jobs: int) -> list[int]:
+    """The cores a pool of `jobs` workers pins its workers to, one each: all of this process's when
+    there is a worker per core, else none (see `ProcessPool`)."""
+    available = cores()
+    return available if len(available) == jobs > 1 else []
+
+
 def _pin_threads(cpu: int) -> None:
-    """Run every thread of this process (a Dask worker's: its event loop and its task thread) on core
-    `cpu` alone; threads started later inherit it from the thread that starts them."""
-    for tid in os.listdir("/proc/self/task"):
-        with contextlib.suppress(OSError):
-            os.sched_setaffinity(int(tid), {cpu})
+    """Run every thread of this process on core `cpu` alone (a pool worker, as it starts, has one; a
+    Dask worker has its event loop's and its task thread); threads started later inherit it from the
+    thread that starts them. Where that cannot be done the worker runs unpinned."""
+    with contextlib.suppress(OSError):
+        for tid in os.listdir("/proc/self/task"):
+            with contextlib.suppress(OSError):
+                os.sched_setaffinity(int(tid), {cpu})
 
 
 def _worker_entry(fd: int, cpu: int | None = None) -> None:
@@ -188,10 +197,10 @@ class ProcessPool:
     def __init__(self, jobs: int):
         self.jobs = jobs
         self.workers: list[_Worker] = []
-        cpus = _cpus()
-        self.cpus: list[int | None] = list(cpus) if len(cpus) == jobs > 1 else [None] * jobs
+        self.cpus = _cores_to_pin(jobs)
 
     def _free_cpu(self) -> int | None:
+        """A core no worker is pinned to (None when the pool pins none)."""
         taken = {w.cpu for w in self.workers}
         return next((c for c in self.cpus if c not in taken), None)
 
@@ -364,9 +373,9 @@ class DaskPool:
         # entered it
         self._stack.callback(client.close)
         client.run(prepare)
-        cpus = _cpus()
-        if not self.scheduler and len(cpus) == self.jobs > 1:  # a core each, as `ProcessPool`
-            for address, cpu in zip(sorted(client.scheduler_info()["workers"]), cpus, strict=False):
+        if not self.scheduler:  # a core each, as `ProcessPool`
+            pinned = _cores_to_pin(self.jobs)
+            for address, cpu in zip(sorted(client.scheduler_info()["workers"]), pinned, strict=False):
                 client.run(_pin_threads, cpu, workers=[address])
         return client
 
