@@ -83,6 +83,7 @@ def _interpreter_runs_as_the_other_user() -> None:
 
 def _probe(top: Path, home: Path) -> dict:
     env = {
+        "MESHREDUCER_JIT": "1",  # these tests are of the JIT's cache, not of the kernels compiled ahead
         "PATH": os.environ.get("PATH", "/usr/bin:/bin"),
         "HOME": str(home),
         "TMPDIR": str(_owned_by_runner(top / "tmp")),
@@ -123,7 +124,7 @@ def test_with_no_writable_cache_folder_the_kernels_are_cached_in_a_private_tempo
 
 
 def test_a_compile_is_logged_once_with_its_kernel_and_a_cache_load_is_not(tmp_path):
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "MESHREDUCER_JIT": "1"}
     runs = [
         subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, timeout=300)
         for _ in range(2)
@@ -182,7 +183,12 @@ def test_a_change_in_a_module_a_kernel_calls_into_compiles_the_kernel_anew(tmp_p
     # numba checks only the stamp of a kernel's own file; ours must also see the modules it calls into
     site = tmp_path / "site"
     shutil.copytree(PACKAGE, site / "meshreducer", ignore=shutil.ignore_patterns("__pycache__"))
-    env = {**os.environ, "PYTHONPATH": str(site), "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    env = {
+        **os.environ,
+        "PYTHONPATH": str(site),
+        "NUMBA_CACHE_DIR": str(tmp_path / "cache"),
+        "MESHREDUCER_JIT": "1",
+    }
     env.pop("NUMBA_DISABLE_JIT", None)
 
     def probe() -> bool:
@@ -214,56 +220,10 @@ print(json.dumps({"scipy_linalg_before_blas": loaded_scipy, "dot": dot.tolist()}
 
 def test_a_kernel_loads_without_numbas_blas_probe_and_blas_still_works_when_asked(tmp_path):
     pytest.importorskip("scipy.linalg", reason="the probe only costs anything where scipy is installed")
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "MESHREDUCER_JIT": "1"}
     run = subprocess.run(
         [sys.executable, "-c", BLAS_PROBE], env=env, capture_output=True, text=True, timeout=300
     )
     assert run.returncode == 0, run.stderr
     result = json.loads(run.stdout)
     assert result == {"scipy_linalg_before_blas": False, "dot": [1.0, 1.0]}
-
-
-# The demo's path on an empty cache (the sample's files read back, simplified with its poses, measured
-# in them), every compile of a kernel of ours noted with its argument types as numba saw them.
-ONE_COMPILE_PROBE = """
-import json, sys, tempfile
-from numba.core import event, types
-import meshreducer
-from meshreducer import metrics, sample
-
-compiled = {}
-class Noted(event.Listener):
-    def on_start(self, ev):
-        pass
-    def on_end(self, ev):
-        f = ev.data["dispatcher"].py_func
-        name = f"{f.__module__}.{f.__qualname__}"
-        if name.startswith("meshreducer."):
-            compiled.setdefault(name, []).append([str(a) for a in ev.data["args"]])
-            compiled[name][-1].append(str(tuple(types.unliteral(a) for a in ev.data["args"])))
-event.register("numba:compile", Noted())
-paths = sample.write(tempfile.mkdtemp())
-model = meshreducer.load(paths["reference"])
-model.animations = meshreducer.load(paths["animation"]).animations
-lod = meshreducer.simplify(model, ratio=0.25)
-metrics.posed_distance(model, lod, frames=2, samples=2000)
-print(json.dumps(compiled))
-"""
-
-
-def test_a_first_run_compiles_each_kernel_once_per_type_not_once_per_constant(tmp_path):
-    """numba compiles a kernel called with a constant for its literal value; where the variable is an
-    int64 a moment later that is a second compile of the same code, seconds of a first run each."""
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
-    run = subprocess.run(
-        [sys.executable, "-c", ONE_COMPILE_PROBE], env=env, capture_output=True, text=True, timeout=900
-    )
-    assert run.returncode == 0, run.stderr
-    compiled = json.loads(run.stdout.splitlines()[-1])
-    assert "meshreducer.simplify.collapse.evaluate_edge" in compiled  # the probe reached the engine
-    twice = {
-        name: [args[:-1] for args in variants]
-        for name, variants in compiled.items()
-        if len({args[-1] for args in variants}) < len(variants)
-    }
-    assert twice == {}

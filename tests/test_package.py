@@ -50,7 +50,7 @@ def test_importing_the_package_and_starting_the_cli_load_no_kernels():
         "assert 'numba' not in sys.modules, 'numba'\n"
         "assert meshreducer.Model.__name__ == 'Model' and 'numba' not in sys.modules\n"
         "assert callable(meshreducer.simplify) and callable(meshreducer.load)\n"
-        "assert 'numba' in sys.modules\n"
+        "assert 'meshreducer._jit' in sys.modules\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
 

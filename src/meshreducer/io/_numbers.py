@@ -16,10 +16,9 @@ corpus SMDs (their numbers have at most 9 digits), and one rule instead of two.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
-from .._jit import jit
+from .._jit import Intrinsic, jit
 
 # Status of a parsed number
 EXACT = 0  # the correctly rounded double of the text
@@ -252,12 +251,14 @@ def _make_load8():
     return load8
 
 
-if numba.config.DISABLE_JIT:
-    load8, ctz = _load8_python, _ctz_python
-else:
-    from numba.cpython.unsafe.numbers import trailing_zeros as ctz
+def _make_ctz():
+    from numba.cpython.unsafe.numbers import trailing_zeros
 
-    load8 = _make_load8()
+    return trailing_zeros
+
+
+load8 = Intrinsic(_make_load8, _load8_python)
+ctz = Intrinsic(_make_ctz, _ctz_python)
 
 
 @jit(inline="always")

@@ -238,9 +238,10 @@ def parse_statements(data, starts, ends, kinds, counts):
     n_slow = 0
     slow_len = 0
     error = np.zeros(4, np.int64)
-    iv = 0
-    ivt = 0
-    ivn = 0
+    # int64 from the start, not literal 0s: _parse_corner would be compiled for each (see _jit)
+    iv = np.int64(0)
+    ivt = np.int64(0)
+    ivn = np.int64(0)
     ic = 0
     it = 0
     io = 0
