@@ -1,8 +1,9 @@
 """List the kernels the commands call and the argument types they call them with, for the install to
 compile ahead of time: writes src/meshreducer/_kernels_signatures.json.
 
-Runs the command line's jobs as a user would (the built-in sample, and the corpus models where
-../shared/corpus is present: SMD from both engines, glTF, OBJ), each as a process with
+Runs the command line's jobs as a user would (the built-in sample, the hard-surface test models of
+tools/make_test_models.py, and the corpus models where ../shared/corpus is present: SMD from both
+engines, glTF, OBJ), each as a process with
 MESHREDUCER_RECORD_KERNELS set (see meshreducer._jit). A kernel called with types not listed still
 runs, compiled by numba's JIT on first use; rerun this after a change to what a command passes its
 kernels, and commit the file.
@@ -45,6 +46,21 @@ def jobs(corpus: Path, work: Path) -> list[list[str]]:
         "cottage": (corpus / "obj-cottage" / "cottage.obj", []),
     }
     models += [pair for pair in found.values() if pair[0].exists()]
+    # hard-surface OBJs of our own (tools/make_test_models.py): separate parts, back-to-back faces,
+    # n-gons with no normals (the readers then compute them)
+    made = work / "made"
+    subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "tools" / "make_test_models.py"),
+            str(made),
+            "--only",
+            "boxes,chair,props",
+        ],
+        check=True,
+        capture_output=True,
+    )
+    models += [(made / f"{name}.obj", []) for name in ("boxes", "chair", "props")]
     for i, (model, anims) in enumerate(models):
         with_anims = [a for anim in anims for a in ("--anim", str(anim))]
         out = work / f"m{i}"
