@@ -8,7 +8,6 @@ kernel on its first use instead, as before: slower to start, the same results.
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -24,13 +23,11 @@ class BuildKernels(build_ext):
         folder = SRC / "meshreducer" if self.inplace or getattr(self, "editable_mode", False) else None
         folder = folder or Path(self.build_lib) / "meshreducer"
         self._made = []
-        # pip's isolated build environment (numba, numpy) is on PYTHONPATH: keep it
-        env = {
-            **os.environ,
-            "PYTHONPATH": os.pathsep.join(filter(None, [str(SRC), os.environ.get("PYTHONPATH")])),
-        }
+        sys.path.insert(0, str(SRC))
+        from meshreducer._kernels_build import command
+
         print("building meshreducer's kernels (about a minute)", file=sys.stderr, flush=True)
-        done = subprocess.run([sys.executable, "-m", "meshreducer._kernels_build", str(folder)], env=env)
+        done = subprocess.run(command([str(folder)]))
         if done.returncode != 0:
             print(
                 "warning: meshreducer's kernels were not compiled ahead of time; numba will compile "

@@ -157,10 +157,7 @@ def build(folder: Path = _PACKAGE, jobs: int | None = None) -> Path:
     started = time.perf_counter()
 
     def run(part: int) -> dict:
-        command = [sys.executable, "-m", "meshreducer._kernels_build", "--part", str(part), str(folder)]
-        paths = [str(_PACKAGE.parent), os.environ.get("PYTHONPATH")]
-        env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, paths))}
-        done = subprocess.run(command, env=env, capture_output=True, text=True)
+        done = subprocess.run(command(["--part", str(part), str(folder)]), capture_output=True, text=True)
         if done.returncode != 0:
             raise RuntimeError(f"kernel part {part} did not compile:\n{done.stderr[-4000:]}")
         return json.loads(done.stdout.splitlines()[-1])
@@ -177,6 +174,14 @@ def build(folder: Path = _PACKAGE, jobs: int | None = None) -> Path:
         file=sys.stderr,
     )
     return index_path
+
+
+def command(argv: list[str]) -> list[str]:
+    """How to run this module with `argv` in a new process, from the sources beside it. Not by
+    PYTHONPATH: pip's build environment drops from sys.path every folder the environment's .pth files
+    name, and an editable install's .pth names this very folder (a reinstall then found no package)."""
+    start = f"import sys; sys.path.insert(0, {str(_PACKAGE.parent)!r}); from meshreducer._kernels_build import main"
+    return [sys.executable, "-c", f"{start}; main({argv!r})"]
 
 
 def main(argv: list[str]) -> None:
