@@ -140,7 +140,9 @@ def main() -> None:
             if key not in kernels.setdefault(name, []):
                 kernels[name].append(key)
     table = {name: sorted(keys, key=json.dumps) for name, keys in sorted(kernels.items())}
-    OUTPUT.write_text(json.dumps({"kernels": table}, indent=1) + "\n")
+    # a line a kernel, so that a change of what a command passes shows as that kernel's line
+    lines = ",\n".join(f"  {json.dumps(name)}: {json.dumps(keys)}" for name, keys in table.items())
+    OUTPUT.write_text('{"kernels": {\n' + lines + "\n}}\n")
     print(f"{OUTPUT.relative_to(ROOT)}: {len(table)} kernels, {sum(map(len, table.values()))} signatures")
 
 
