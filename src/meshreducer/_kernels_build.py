@@ -109,6 +109,15 @@ def _use_kernel_flags(flags_of: dict) -> None:
     compiler.compile_extra = compile_extra
 
 
+def _use_host_features() -> None:
+    """pycc targets a CPU by name and leaves its features to what LLVM assumes of that model; the JIT
+    gives LLVM the features the machine reports. Take the JIT's: the same instructions (a virtual
+    machine may hide some its model name implies), so the same code and results."""
+    from numba.core import codegen
+
+    codegen.AOTCPUCodegen._customize_tm_features = codegen.JITCPUCodegen._customize_tm_features
+
+
 def _part_of(name: str) -> int:
     return next(i for i, prefixes in enumerate(_PARTS) if name.startswith(prefixes))
 
@@ -124,6 +133,7 @@ def build_part(part: int, folder: Path) -> dict:
 
     signatures = json.loads((_PACKAGE / "_kernels_signatures.json").read_text())["kernels"]
     module = f"_kernels_{part}"
+    _use_host_features()  # before the CC makes its code generator
     cc = CC(module)
     cc.output_dir = str(folder)
     cc.target_cpu = "host"  # the JIT's target: the same code, and it is built on the machine it runs on
