@@ -17,7 +17,12 @@ from meshreducer import _jit
 
 # the read-only copy of the package as another user's install leaves it (the fixture `installed`),
 # and how to run as that user
-from test_kernel_cache import _interpreter_runs_as_the_other_user, _other_user, _owned_by_runner, installed  # noqa: F401
+from test_kernel_cache import (  # noqa: F401
+    _interpreter_runs_as_the_other_user,
+    _owned_by_runner,
+    installed,
+    run_as_other_user,
+)
 
 PACKAGE = Path(_jit.__file__).parent
 
@@ -191,22 +196,7 @@ print(json.dumps({"package": meshreducer.__file__, "compiled": len(_jit._compile
 def test_a_read_only_install_of_another_user_runs_its_compiled_kernels_and_writes_nothing(built, installed):  # noqa: F811
     top = installed
     _interpreter_runs_as_the_other_user()
-    home = _owned_by_runner(top / "home")
-    env = {
-        "PATH": os.environ.get("PATH", "/usr/bin:/bin"),
-        "HOME": str(home),
-        "TMPDIR": str(_owned_by_runner(top / "tmp")),
-        "PYTHONPATH": str(top / "site-packages"),
-        "PYTHONDONTWRITEBYTECODE": "1",
-    }
-    run = subprocess.run(
-        [*_other_user(), sys.executable, "-c", READ_ONLY],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert run.returncode == 0, run.stderr[-3000:]
+    run = run_as_other_user(top, _owned_by_runner(top / "home"), READ_ONLY)
     facts = json.loads(run.stdout.splitlines()[-1])
     assert Path(facts["package"]).is_relative_to(top)
     assert facts["compiled"] > 0 and facts["numba"] is False and facts["triangles"] > 0

@@ -81,19 +81,26 @@ def _interpreter_runs_as_the_other_user() -> None:
         pytest.skip(f"{sys.executable} does not start as another user: {proc.stderr.strip()[-200:]}")
 
 
-def _probe(top: Path, home: Path) -> dict:
+def run_as_other_user(top: Path, home: Path, code: str, **env: str) -> subprocess.CompletedProcess:
+    """`code` run by the other user on the read-only copy under `top`, with `home` as its home."""
     env = {
-        "MESHREDUCER_JIT": "1",  # these tests are of the JIT's cache, not of the kernels compiled ahead
         "PATH": os.environ.get("PATH", "/usr/bin:/bin"),
         "HOME": str(home),
         "TMPDIR": str(_owned_by_runner(top / "tmp")),
         "PYTHONPATH": str(top / "site-packages"),
         "PYTHONDONTWRITEBYTECODE": "1",
+        **env,
     }
     proc = subprocess.run(
-        [*_other_user(), sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, timeout=300
+        [*_other_user(), sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc
+
+
+def _probe(top: Path, home: Path) -> dict:
+    # these tests are of the JIT's cache, not of the kernels compiled ahead of time
+    proc = run_as_other_user(top, home, PROBE, MESHREDUCER_JIT="1")
     facts = json.loads(proc.stdout.splitlines()[-1])
     facts["stderr"] = proc.stderr
     assert Path(facts["package"]).is_relative_to(top), "the probe must run the read-only copy"
