@@ -38,7 +38,7 @@ class BuildKernels(build_ext):
         self._made = [
             p
             for p in folder.iterdir()
-            if p.name.startswith("_kernels") and p.suffix in (".so", ".pyd", ".json")
+            if p.name == "_kernels.json" or (p.name.startswith("_kernels_") and p.suffix in (".so", ".pyd"))
         ]
 
     def get_outputs(self) -> list[str]:

@@ -47,7 +47,7 @@ def built() -> None:
             f"no compiled kernels in {PACKAGE}: the install did not build them (see pip's output), "
             "or build them with: python -m meshreducer._kernels_build"
         )
-    if os.environ.get("MESHREDUCER_JIT"):
+    if _jit._flag("MESHREDUCER_JIT"):
         pytest.skip("MESHREDUCER_JIT is set: the compiled kernels are off in this run")
     assert _jit._compiled(), "the compiled kernels are not of these sources: rebuild them"
 

@@ -22,8 +22,10 @@ import sys
 import tempfile
 from pathlib import Path
 
+from meshreducer._jit import SIGNATURES
+
 ROOT = Path(__file__).resolve().parents[1]
-OUTPUT = ROOT / "src" / "meshreducer" / "_kernels_signatures.json"
+OUTPUT = ROOT / "src" / "meshreducer" / SIGNATURES
 
 
 def jobs(corpus: Path, work: Path) -> list[list[str]]:

@@ -141,8 +141,7 @@ def _worker_entry(fd: int, cpu: int | None = None) -> None:
     from multiprocessing.connection import Connection
 
     if cpu is not None:
-        with contextlib.suppress(OSError):
-            os.sched_setaffinity(0, {cpu})
+        _pin_threads(cpu)
 
     prepare()
     _worker_main(Connection(fd))

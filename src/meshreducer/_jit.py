@@ -5,8 +5,8 @@
 ``_kernels_signatures.json``. A kernel called with one of those types runs that code, and a process
 that needs no other never imports numba: numba's import and its first kernel had cost about 0.9 s of
 every warm command, and the first run after an install compiled for a minute. The compiled code is
-only used while it matches the sources it was built from (`sources_digest`, over every kernel
-module's text), so an edit in a development tree falls back to the JIT until the next build.
+only used while it matches the sources it was built from (`sources_digest`, over the text of the
+kernel modules), so an edit in a development tree falls back to the JIT until the next build.
 ``MESHREDUCER_JIT=1`` ignores the compiled kernels.
 
 **numba's JIT**, for any other argument types, where the extension could not be built (no C
@@ -106,11 +106,13 @@ def _kernel_sources_stamp() -> str:
     return hashlib.sha256(repr(parts).encode()).hexdigest()
 
 
-def sources_digest() -> str:
-    """The compiled kernels' stamp: every kernel module's text (an install need not keep file times)."""
+def sources_digest(files: list[str]) -> str:
+    """The compiled kernels' stamp: the text of the kernel modules they were built from (`files`,
+    relative to the package; an install need not keep file times). The build lists the files in its
+    index, so a start reads only those, not every module of the package to find them."""
     digest = hashlib.sha256()
-    for path in kernel_modules():
-        digest.update(path.relative_to(_PACKAGE).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    for name in files:
+        digest.update(name.encode() + b"\0" + (_PACKAGE / name).read_bytes() + b"\0")
     return digest.hexdigest()
 
 
@@ -283,7 +285,11 @@ def _compiled() -> dict[str, dict[object, Callable]]:
     except (OSError, ValueError) as error:
         log.warning("compiled kernels not used: %s: %s", COMPILED_INDEX, error)
         return {}
-    if index.get("sources") != sources_digest():
+    try:
+        fresh = index["sources"] == sources_digest(index["source_files"])
+    except (OSError, KeyError, TypeError):  # a file gone, or an index of another layout
+        fresh = False
+    if not fresh:
         log.info("the compiled kernels are of other sources; numba compiles instead (rebuild: pip install)")
         return {}
     table: dict[str, dict[object, Callable]] = {}
@@ -328,9 +334,10 @@ class Intrinsic:
 _shadows: dict[str, dict] = {}
 
 
-def _shadow_globals(module_name: str) -> dict:
-    """The globals numba compiles a module's kernels with: the module's, with numba's objects for ours.
-    Filled on each new dispatcher, so names a module defines later are there too."""
+def _shadow_globals(module_name: str) -> None:
+    """Fill the globals numba compiles a module's kernels with (`_shadows`): the module's, with
+    numba's objects for ours. Filled on each new dispatcher, so names a module defines later are there
+    too."""
     shadow = _shadows.setdefault(module_name, {})
     for name, value in list(vars(sys.modules[module_name]).items()):
         if name not in shadow:
@@ -339,7 +346,6 @@ def _shadow_globals(module_name: str) -> dict:
             elif isinstance(value, Intrinsic):
                 value = value.compiled
             shadow.setdefault(name, value)
-    return shadow
 
 
 class Kernel:

@@ -131,7 +131,9 @@ def build_part(part: int, folder: Path) -> dict:
         warnings.simplefilter("ignore")  # pycc's deprecation notice: it is what we use, knowingly
         from numba.pycc import CC
 
-    signatures = json.loads((_PACKAGE / "_kernels_signatures.json").read_text())["kernels"]
+    from ._jit import SIGNATURES
+
+    signatures = json.loads((_PACKAGE / SIGNATURES).read_text())["kernels"]
     module = f"_kernels_{part}"
     _use_host_features()  # before the CC makes its code generator
     cc = CC(module)
@@ -158,7 +160,7 @@ def build_part(part: int, folder: Path) -> dict:
 
 def build(folder: Path = _PACKAGE, jobs: int | None = None) -> Path:
     """Compile every part, side by side, and write the index last (a failed part leaves none)."""
-    from ._jit import COMPILED_INDEX, sources_digest
+    from ._jit import COMPILED_INDEX, kernel_modules, sources_digest
 
     folder.mkdir(parents=True, exist_ok=True)
     index_path = folder / COMPILED_INDEX
@@ -176,7 +178,8 @@ def build(folder: Path = _PACKAGE, jobs: int | None = None) -> Path:
         parts = list(pool.map(run, range(len(_PARTS))))
     kernels = {name: entries for part in parts for name, entries in part.items()}
     modules = sorted({module for entries in kernels.values() for _, module, _ in entries})
-    index = {"sources": sources_digest(), "modules": modules, "kernels": kernels}
+    files = [path.relative_to(_PACKAGE).as_posix() for path in kernel_modules()]
+    index = {"sources": sources_digest(files), "source_files": files, "modules": modules, "kernels": kernels}
     index_path.write_text(json.dumps(index))
     print(
         f"compiled {sum(map(len, kernels.values()))} kernel signatures into {len(modules)} modules "
