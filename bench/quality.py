@@ -10,6 +10,7 @@ only: every tool sees the same triangles and the error is measured on them.
 Tools, each called as its users call it (../shared/PEERS.md), on the same arrays:
 
     ours         meshreducer.simplify(model, ratio=R, poses=None) (quadric, default options)
+    ours-quad    the same with placement="quadric" (no final fit), for reference: not in the ratios
     mo           meshoptimizer.simplify, index-only, on the mesh welded by position (no seams),
                  target_error=1.0
     mo-seams     the same on the mesh's own vertices (uv/normal seams kept: meshoptimizer keeps apart
@@ -238,6 +239,16 @@ def main() -> None:
             target = max(1, round(ratio * mesh.triangle_count))
             count, seconds, e = ours(target)
             print(f"{name:<14} {ratio:>5} {'ours':<9} {count:>7} {seconds * 1000:>6.0f}ms {cells(e)}")
+            # for reference, not a goal peer: ours without the final fit (placement="quadric")
+            start = time.perf_counter()
+            plain = simplify(model, triangles=target, poses=None, placement="quadric").mesh
+            plain_seconds = time.perf_counter() - start
+            pe = errors(
+                mesh.positions, mesh.triangles, plain.positions, plain.triangles, args.samples, diagonal
+            )
+            print(
+                f"{name:<14} {ratio:>5} {'ours-quad':<9} {plain.triangle_count:>7} {plain_seconds * 1000:>6.0f}ms {cells(pe)}"
+            )
             above = count > target + max(2, 0.01 * target)  # ours stopped above: peers asked for our count
             if above:
                 print(f"{name:<14} {ratio:>5} (ours stopped at {count}; the peers are asked for {count})")

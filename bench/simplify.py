@@ -9,6 +9,7 @@ a cache folder). Tools, each called the way its users call it (../shared/PEERS.m
     quadric        meshreducer.simplify(model, ratio=R, method="quadric")
     quadric-1core  the same on one core (quadric._cores() made to say 1: no second thread), the figure
                    beside meshoptimizer's, which runs on one
+    quadric-nofit  the same with placement="quadric": the collapses' places, without the final fit
     shortest-edge  meshreducer.simplify(model, ratio=R, method="shortest-edge")
     meshoptimizer  meshoptimizer.simplify(..., target_index_count=3*T, target_error=1.0) on the mesh welded
                    by position (both inputs are welded already, so the weld is not timed)
@@ -37,7 +38,7 @@ from pathlib import Path
 import numpy as np
 from _common import BUNNY, big_obj
 
-TOOLS = ("quadric", "quadric-1core", "shortest-edge", "meshoptimizer", "fqmr", "meshlab")
+TOOLS = ("quadric", "quadric-1core", "quadric-nofit", "shortest-edge", "meshoptimizer", "fqmr", "meshlab")
 
 
 def load(path: Path):
@@ -78,7 +79,7 @@ def make_runners(model, target: int, ratio: float) -> dict[str, Callable[[], tup
     points32 = np.ascontiguousarray(points, dtype=np.float32)
     indices = np.ascontiguousarray(faces, dtype=np.uint32).ravel()
 
-    def ours(method: str, one_core: bool = False):
+    def ours(method: str, one_core: bool = False, **options):
         def run():
             from meshreducer.simplify import quadric
 
@@ -86,7 +87,7 @@ def make_runners(model, target: int, ratio: float) -> dict[str, Callable[[], tup
             if one_core:
                 quadric._cores = lambda: 1
             try:
-                out = simplify(model, ratio=ratio, method=method).mesh
+                out = simplify(model, ratio=ratio, method=method, **options).mesh
             finally:
                 quadric._cores = cores
             return out.positions, out.triangles
@@ -118,6 +119,7 @@ def make_runners(model, target: int, ratio: float) -> dict[str, Callable[[], tup
     return {
         "quadric": ours("quadric"),
         "quadric-1core": ours("quadric", one_core=True),
+        "quadric-nofit": ours("quadric", placement="quadric"),
         "shortest-edge": ours("shortest-edge"),
         "meshoptimizer": meshopt,
         "fqmr": fqmr,

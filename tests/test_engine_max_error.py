@@ -25,7 +25,9 @@ def searched_count(model: Model, limit: float, method: str = "quadric", steps: i
         if hi - lo <= 1:
             break
         count = min(max(round(math.sqrt(lo * hi)), lo + 1), hi - 1)
-        out = simplify(model, triangles=count, method=method, poses=None).mesh
+        # (quadric: the collapses' places, as simplify with max_error keeps them: no final fit)
+        options = {"placement": "quadric"} if method == "quadric" else {}
+        out = simplify(model, triangles=count, method=method, poses=None, **options).mesh
         if surface_distance(mesh, out, samples=50_000)["hausdorff_rel"] <= limit:
             hi = min(hi, out.triangle_count)
         else:

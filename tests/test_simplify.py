@@ -177,7 +177,9 @@ def test_closed_sphere_stays_closed_with_its_euler_characteristic(threads):
     assert euler(out) == euler(sphere) == 2
     assert abs(out.triangle_count - 256) <= 2
     radius = np.linalg.norm(out.positions, axis=1)
-    assert radius.min() > 0.9 and radius.max() < 1.02
+    # the final fit puts a coarse sphere's vertices a little outside it, so that its faces cut through
+    # the surface instead of lying inside (radii 1.006-1.021 here, 2026-12-18)
+    assert radius.min() > 0.9 and radius.max() < 1.03
 
 
 def test_flat_grid_collapses_to_two_triangles_without_error_and_keeps_its_border():
@@ -427,8 +429,8 @@ def test_sorted_passes_are_as_accurate_as_the_strict_greedy_heap_on_the_bunny(co
 
     model = meshreducer.load(corpus / "bunny" / "bunny.obj")
     errors = {}
-    for strategy in ("passes", "heap"):
-        out = simplify(model, ratio=0.1, strategy=strategy).mesh
+    for strategy in ("passes", "heap"):  # (the collapses alone: the final fit is the same for both)
+        out = simplify(model, ratio=0.1, strategy=strategy, placement="quadric").mesh
         errors[strategy] = surface_distance(model.mesh, out, samples=50_000)["hausdorff_rel"]
     assert errors["passes"] <= 1.05 * errors["heap"], errors
 

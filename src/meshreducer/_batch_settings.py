@@ -167,7 +167,7 @@ class Settings:
     measure: bool = False  # plain reductions: measure each one's Hausdorff and RMS distance
     # where a quadric collapse puts its vertex; "auto": on an input vertex ("vertex") when the LODs
     # are written as Source SMDs (studiomdl gives a LOD vertex the weights of the LOD0 vertex it
-    # matches, else silently the nearest one's), else where the error is least ("optimal")
+    # matches, else silently the nearest one's), else "optimal" (or as simplify.quadric.PLACEMENTS says)
     placement: str = "auto"
     lod: LodOptions | None = None
     poses: str = "auto"  # "auto": weigh the animations' poses; "bind": the bind pose only
@@ -194,7 +194,7 @@ class Settings:
             raise BatchUsageError(f"unknown method {self.method!r}")
         if self.smd_flavor not in (None, "source", "goldsrc"):
             raise BatchUsageError(f"unknown SMD flavor {self.smd_flavor!r}")
-        if self.placement not in ("auto", "optimal", "vertex"):
+        if self.placement not in ("auto", "optimal", "quadric", "vertex"):
             raise BatchUsageError(f"unknown placement {self.placement!r}")
         if self.poses not in ("auto", "bind"):
             raise BatchUsageError(f"unknown poses {self.poses!r} (auto or bind)")

@@ -190,9 +190,10 @@ method_option = click.option(
 # for commands that write LOD sets: Source SMDs need every LOD vertex on a LOD0 vertex
 set_placement_option = click.option(
     "--placement",
-    type=click.Choice(["auto", "optimal", "vertex"]),
+    type=click.Choice(["auto", "optimal", "quadric", "vertex"]),
     default="auto",
     show_default=True,
-    help="Where a collapse puts its vertex: on one of the input's (vertex) or where the error is least "
-    "(optimal). auto: vertex for Source SMDs, whose studiomdl matches LOD vertices to LOD0's, else optimal.",
+    help="Where the kept vertices go: on the input's own vertices (vertex), where each collapse's error is "
+    "least (quadric), or that fitted to the input surface as a whole (optimal). auto: vertex for Source "
+    "SMDs, whose studiomdl matches LOD vertices to LOD0's, else optimal.",
 )

@@ -228,10 +228,12 @@ def _embedded_animation_files(model: Model, src: str, dst: str) -> list[tuple[An
 )
 @click.option(
     "--placement",
-    type=click.Choice(["optimal", "vertex"]),
+    type=click.Choice(["optimal", "quadric", "vertex"]),
     default="optimal",
     show_default=True,
-    help="Where a collapse puts its vertex (quadric): where the error is least, or on one of the input's.",
+    help="Where the kept vertices go (quadric method): where each collapse's error is least, then fitted "
+    "to the input surface as a whole (optimal); the collapses' places alone (quadric, faster); or on "
+    "the input's own vertices (vertex).",
 )
 @click.option(
     "--allow-drop-parts",

@@ -67,7 +67,7 @@ def simplify_with_info(
     shortest-edge: the longest edge collapsed). Method options (`**method_options`): both methods take
     allow_drop_parts (let separate parts and materials vanish; by default each keeps its simplest
     closed shape); quadric takes uv_weight, normal_weight, border_weight, seam_weight, normalize_cost,
-    strategy ("passes" or "heap"), relax_seams and placement ("optimal" or "vertex"); shortest-edge
+    strategy ("passes" or "heap"), relax_seams and placement ("optimal", "quadric" or "vertex"); shortest-edge
     takes samples. Quadric also gives ``relaxed``:
     (level, triangles) for each time it loosened the seam rules to reach the target (1: seam ends and
     crossings move; 2: vertices leave seams and cross uv islands; 3: material borders move too), and

@@ -80,9 +80,11 @@ from .candidates import (
 )
 from .collapse import (
     COMPLEX_FREE,
+    FLIP_COS,
     FREE_MATERIALS,
     KEEP_POSITION,
     MATERIAL_BORDER,
+    ON_BORDER,
     STRICT,
     State,
     count_parts,
@@ -101,6 +103,7 @@ from .quadrics import (
     pin_spike_tips,
     triangle_normals,
 )
+from .refit import refit_positions
 from .topology import (
     COMPLEX,
     LOCKED,
@@ -115,7 +118,7 @@ from .wedges import compact_mesh, wedge_attributes, wedge_links, weld_mesh
 log = logging.getLogger(__name__)
 
 STRATEGIES = ("passes", "heap")
-PLACEMENTS = ("optimal", "vertex")  # where a collapse puts its vertex (simplify_mesh)
+PLACEMENTS = ("optimal", "quadric", "vertex")  # where the kept vertices go (simplify_mesh)
 # a sorted pass stops at PASS_BOUND x the cost of its goal-th candidate, and after removing PASS_FRACTION of
 # the triangles still to go (at least PASS_MIN): edges touched in a pass wait for the next one, so a pass
 # that takes most of the work defers cheap fresh edges behind dear stale ones (bunny to 10%: Hausdorff
@@ -241,9 +244,12 @@ def simplify_mesh(
     keeps its own), and last cross material borders. info["seams_relaxed_at"] says when relaxing began.
     `pose_matrices` (P, B, 4, 4), skinning matrices of animation poses for the mesh's bone links, make the
     cost the mean error over the bind pose and those poses (`pose_quadrics`).
-    `placement`: "optimal" puts a collapse's vertex where its quadric is least; "vertex" keeps one end's
-    position and attributes, so every output vertex is an input vertex (index-only, as Source's LOD
-    matching needs).
+    `placement`: "quadric" puts a collapse's vertex where its quadric is least; "optimal" does that and
+    then moves the kept vertices, all at once, closer to the input surface (`refit`: least squares
+    over samples of the input, with guards against flips and spikes; left out with `max_error_abs`,
+    where the counts are searched and the fit moved results near the limit past the search's probe);
+    "vertex" keeps one end's position and attributes, so every output vertex is an input vertex
+    (index-only, as Source's LOD matching needs).
     `allow_drop_parts`: by default no collapse removes the last triangles of a separate part or of a
     material (a closed part shrinks to a tetrahedron, an open one to a triangle); with True they may go,
     and once only whole parts stand in the way of the target, the smallest of them (by area) are dropped.
@@ -270,6 +276,11 @@ def simplify_mesh(
         "keep_positions": placement == "vertex",
         "heap": strategy == "heap",
         "keep_parts": not allow_drop_parts,
+        # not with max_error: there the counts are searched and each result measured, and the fit's moves
+        # near the limit went past what the search's cheaper probe sees (the goblin at 1%: every count
+        # the probe passed was 0.1-0.2% over in the final check, and the count found above them removed
+        # 0.68x what the collapses' places alone allow), so the collapses' places are kept
+        "refit": placement == "optimal" and max_error_abs is None,
         "cancel": cancel,
     }
     target = max(int(target_triangles), 0)
@@ -286,6 +297,7 @@ def simplify_mesh(
 
 SEARCH_SAMPLES = 30_000  # area samples each way while searching (the final check takes the default)
 SEARCH_RUNS = 16  # simplifications at most before the best count found so far is taken
+FINAL_RUNS = 6  # more, measured in full, where every count the probe passed fails the final check
 
 
 class _DistanceProbe:
@@ -340,7 +352,9 @@ def bounded_by_measured_error(
     triangles removed, whichever is less. The distance need not fall with the count (a spike can come and
     go), so two counts a little below the bracket are tried as well, and bisected below if within; at
     most SEARCH_RUNS runs. The answer is checked with metrics.surface_distance itself; if that finds more
-    than the probe did, the next larger count found within is checked, and so on up to the input."""
+    than the probe did, the next larger count found within is checked, and so on; if every one fails,
+    the counts above the largest of them are bisected with that metric (at most FINAL_RUNS runs more).
+    """
     from ..metrics import surface_distance
 
     started = time.perf_counter()
@@ -418,14 +432,32 @@ def bounded_by_measured_error(
                 break
             lo, hi = bisect(max(lo, 1), hi)
     # the answer, checked by the metric a user checks with; counts that fail it are over the limit
+    answer = None
+    failed = 0
     for count in sorted(c for c in tried if within(c)):
         out, info = tried[count][1:]
         measured = surface_distance(mesh, out)["hausdorff"]
         if measured <= limit:
+            answer = out, info, measured
             break
-    else:  # nothing within the limit: only what needs no collapse (degenerate input triangles dropped)
+        failed = count
+    if answer is None and failed:
+        # every count the probe passed failed the check: bisect above the largest of them, each result
+        # measured by that metric itself
+        lo, hi = failed, n
+        while runs < SEARCH_RUNS + FINAL_RUNS and hi - lo > max(2, min(0.05 * lo, 0.1 * (n - hi))):
+            out, info = run(min(max(round(math.sqrt(lo * hi)), lo + 1), hi - 1), None)
+            runs += 1
+            measured = surface_distance(mesh, out)["hausdorff"]
+            if measured <= limit:
+                answer = out, info, measured
+                hi = out.triangle_count
+            else:
+                lo = max(lo, out.triangle_count)
+    if answer is None:  # nothing within the limit: only what needs no collapse (degenerate input dropped)
         out, info = run(n, None)
-        measured = surface_distance(mesh, out)["hausdorff"] if out.triangle_count else 0.0
+        answer = out, info, surface_distance(mesh, out)["hausdorff"] if out.triangle_count else 0.0
+    out, info, measured = answer
     info = dict(info)
     reached = out.triangle_count <= target
     info["reason"] = "target reached" if reached else "max error reached"
@@ -574,6 +606,7 @@ def _run_engine(mesh: Mesh, target: int, max_error_abs: float | None, progress, 
     # with two cores, the setup's two independent halves, the ranking and the passes run on two threads
     pool = ThreadPoolExecutor(1) if _cores() > 1 and len(pos) >= PARALLEL_MIN else None
     split = 0
+    sheet_copies = None  # the vertices split into one per sheet: the refit leaves them together
     try:
         arrays = (pos, tri_pos, tri_wedge, wedge_vertex, tri_source)
         work, channels = _prepare(mesh, *arrays, sides, pool, lap, **settings)
@@ -594,16 +627,21 @@ def _run_engine(mesh: Mesh, target: int, max_error_abs: float | None, progress, 
             )
             split = len(vertex_parent) - len(pos)
             if split:
+                sheet_copies = np.bincount(vertex_parent)[vertex_parent] > 1
                 pos = np.ascontiguousarray(pos[vertex_parent])
                 wedge_vertex = wedge_vertex[wedge_parent]
                 arrays = (pos, new_pos, new_wedge, wedge_vertex, tri_source)
                 work, channels = _prepare(mesh, *arrays, sides, pool, lap, **settings)
         setup_time = time.perf_counter() - started
+        before = (work.mesh[0].copy(), work.mesh[1].copy(), work.mesh[3].copy()) if options["refit"] else None
         reason = _collapse_heap(work) if options["heap"] else _collapse_passes(work, lap)
         if cancel is not None and cancel.is_set():
             raise Cancelled("simplification cancelled")
         _tally(work)
         lap("collapse")
+        if before is not None:
+            _refit(work, *before, sheet_copies)
+            lap("refit")
     finally:
         if pool is not None:
             pool.shutdown()
@@ -775,6 +813,18 @@ def _prepare(
         work.side_counters = np.zeros(len(RankCount), dtype=np.int64)
         work.side_candidates = (np.empty(capacity), *(np.empty(capacity, dtype=np.int32) for _ in range(4)))
     return work, channels
+
+
+def _refit(work: _Work, pos_in: np.ndarray, tri_in: np.ndarray, alive_in: np.ndarray, sheet_copies) -> None:
+    """The kept vertices moved closer to the input surface as a whole (refit.py). Locked vertices stay,
+    and so do the copies of a vertex split into sheets, which would otherwise come apart, and the
+    vertices of open borders, which the collapses keep on their lines (a fit would let them drift)."""
+    pos, tri_pos, _, tri_alive, ref = work.mesh[:5]
+    kind, flags, _ = work.vertices
+    fixed = (kind == LOCKED) | ((flags & (KEEP_POSITION | ON_BORDER)) != 0)
+    if sheet_copies is not None:
+        fixed |= sheet_copies
+    refit_positions(pos, pos_in, tri_in, alive_in, tri_pos, tri_alive, ref, fixed, work.quadrics[0], FLIP_COS)
 
 
 def _acc_size(link_ids: np.ndarray) -> int:
