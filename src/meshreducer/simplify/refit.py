@@ -72,9 +72,8 @@ def refit_positions(
     fixed: np.ndarray,
     q: np.ndarray,
     flip_cos: float,
-) -> int:
-    """Move the kept vertices of `pos` (n, 3, unit extent; changed in place) as the module docstring says;
-    returns how many moved.
+) -> None:
+    """Move the kept vertices of `pos` (n, 3, unit extent; changed in place) as the module docstring says.
 
     pos_in, tri_in (3T,), alive_in (T,): the input surface (position vertices, corners, live triangles)
     before the collapses; tri_pos, tri_alive: the simplified triangles (the same triangle numbers); ref
@@ -83,20 +82,19 @@ def refit_positions(
     n = len(pos)
     live_ids = np.flatnonzero(tri_alive > 0)
     if len(live_ids) == 0 or n == 0:
-        return 0
+        return
     # the simplified triangles alone, numbered 0..L-1 (the kernels' arrays are then that short)
     tris = np.ascontiguousarray(tri_pos.reshape(-1, 3)[live_ids].reshape(-1), dtype=np.int64)
     ref = np.ascontiguousarray(ref[live_ids])
     kept = np.zeros(n, dtype=np.bool_)
     kept[tris] = True
-    kept_count = int(kept.sum())
     # the samples: input vertices and centroids (every one when few, else evenly spaced ones)
     alive_ids = np.flatnonzero(alive_in > 0)
     corners_in = np.ascontiguousarray(tri_in.reshape(-1, 3)[alive_ids])
     used = np.zeros(n, dtype=np.bool_)
     used[corners_in.reshape(-1)] = True
     # the input's vertices first (a sharp detail is one), then centroids as far as the budget goes
-    budget = max(SAMPLES, SAMPLES_PER_VERTEX * kept_count)
+    budget = max(SAMPLES, SAMPLES_PER_VERTEX * int(kept.sum()))
     vertices = int(used.sum())
     vertex_step = max(1, -(-vertices // budget))
     spare = budget - -(-vertices // vertex_step)
@@ -105,7 +103,7 @@ def refit_positions(
         pos_in, corners_in, used, np.int64(vertex_step), np.int64(centroid_step)
     )
     if len(points) == 0:
-        return 0
+        return
     first, neighbours = _vertex_graph(corners_in, n)
     nearest_kept = _nearest_kept(first, neighbours, kept)
     vfirst, vcount, corners = _fans(tris, n)
@@ -118,14 +116,13 @@ def refit_positions(
     number[live_ids] = np.arange(len(live_ids))
     ties = np.where(home >= 0, number[alive_ids[np.maximum(home, 0)]], -1)
     bary = np.zeros((len(points), 3))
-    kept_ids = np.flatnonzero(kept)
+    unknowns = _unknowns(x0, np.flatnonzero(kept), free, area * PULL)
     samples = (points, normals, weights, start)
     for _ in range(ROUNDS):
         surface = (tris, _triangles(pos, tris), vfirst, vcount, corners)
         _tie(samples, nearest_kept, surface, ties, bary)
-        _solve(pos, x0, kept_ids, free, area * PULL, samples, ties, bary, tris, CG_STEPS)
+        _solve(pos, unknowns, samples, ties, bary, tris, CG_STEPS)
         _guard(pos, x0, tris, ref, flip_cos, reach, q)
-    return int(np.count_nonzero(np.any(pos != x0, axis=1)))
 
 
 @kernel
@@ -482,17 +479,23 @@ def _apply(x, gram, ends, pull, free, out):
             out[v, 0] = out[v, 1] = out[v, 2] = 0.0
 
 
-def _solve(pos, x0, kept, free, pull, samples, ties, bary, tri_pos, steps):
-    """Positions of the free vertices minimising the module's objective (Jacobi-preconditioned
-    conjugate gradients from the current positions, the three axes at once, over the kept vertices
-    only); fixed ones keep x0."""
-    if not free.any():
-        return
-    local = np.full(len(pos), -1, dtype=np.int64)
+def _unknowns(x0, kept, free, pull):
+    """What every round's system shares, per kept vertex: (the kept vertices, each vertex's number
+    among them or -1, which are free, their pulls, their places before the fit)."""
+    local = np.full(len(x0), -1, dtype=np.int64)
     local[kept] = np.arange(len(kept))
     f = free[kept]
     w = np.where(f & (pull[kept] <= 0.0), 1e-12, pull[kept])  # a free vertex with no area still has a pull
-    x_start = x0[kept]
+    return kept, local, f, w, x0[kept]
+
+
+def _solve(pos, unknowns, samples, ties, bary, tri_pos, steps):
+    """Positions of the free vertices minimising the module's objective (Jacobi-preconditioned
+    conjugate gradients from the current positions, the three axes at once, over the kept vertices
+    only, `_unknowns`); fixed ones keep their places."""
+    kept, local, f, w, x_start = unknowns
+    if not f.any():
+        return
     x = np.where(f[:, None], pos[kept], 0.0)  # (the fixed ones' share is moved into b)
     b = np.empty_like(x)
     diag = np.empty(len(x))
