@@ -657,6 +657,10 @@ def test_a_skeleton_without_triangles_is_nodes_and_animations(tmp_path):
         (lambda m: m.mesh.bone_weights.__setitem__((4, 0), -1.0), "negative skin weights"),
         (lambda m: m.mesh.material_ids.__setitem__(0, 3), "materials the model does not have"),
         (lambda m: setattr(m, "mesh", Mesh.empty()) or setattr(m, "skeleton", None), "nothing to write"),
+        (lambda m: m.animations[0].translations.__setitem__((1, 2, 0), np.inf), "non-finite translation"),
+        (lambda m: m.animations[0].rotations.__setitem__((1, 2), 0.0), r"rotation keys \(bone 2, key 1\)"),
+        # no check of its own: the JSON writer's (orjson would write the NaN as null)
+        (lambda m: setattr(m.materials[0], "diffuse", (np.nan, 0.0, 0.0)), "cannot write the glTF JSON"),
     ],
 )
 def test_models_that_cannot_be_written_are_refused_and_leave_the_file(tmp_path, change, message):
@@ -668,6 +672,17 @@ def test_models_that_cannot_be_written_are_refused_and_leave_the_file(tmp_path, 
         gltf_write.write(model, path)
     assert path.read_bytes() == b"old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.glb"]  # no temporary left
+
+
+def test_names_that_say_null_take_the_json_path_and_are_kept(tmp_path):
+    model = skinned_model()
+    model.materials[0] = Material("null", diffuse=(0.5, 0.25, 1.0))
+    model.skeleton.names[1] = "null"
+    model.animations[0].bone_names[1] = "null"
+    gltf_write.write(model, tmp_path / "a.glb")
+    doc = Gltf(tmp_path / "a.glb").json
+    assert doc["materials"][0]["name"] == "null" and doc["nodes"][1]["name"] == "null"
+    assert gltf.read(tmp_path / "a.glb").skeleton.names[1] == "null"
 
 
 # ------------------------------------------------------------------------------------ files, images

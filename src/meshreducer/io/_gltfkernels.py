@@ -118,6 +118,52 @@ def normalise_keys(q):
 
 
 @jit
+def bone_major_keys(values, rotations, out):
+    """out[b, k] = key k of bone b of (F, B, c) float64 `values`, as float32: the writer's tracks, each
+    one contiguous run. With `rotations`, (w, x, y, z) keys become glTF's (x, y, z, w), of length 1, each
+    on the hemisphere of the key before as written.
+
+    Returns -1, else the flat index (key x B + bone) of a key that is not finite or (rotations) has no
+    length. One pass, no temporaries: the numpy steps it replaced (a transpose, a cast, a norm, the
+    hemisphere's products) each touched fresh memory, 3.4 ms of the goblin's 28,000 rotation keys."""
+    f = values.shape[0]
+    nb = values.shape[1]
+    c = values.shape[2]
+    for b in range(nb):  # bone by bone: the writes go along a track
+        pw = 0.0
+        px = 0.0
+        py = 0.0
+        pz = 0.0
+        for k in range(f):
+            if not rotations:
+                for j in range(c):
+                    v = values[k, b, j]
+                    if v - v != 0.0:  # NaN or inf
+                        return k * nb + b
+                    out[b, k, j] = v
+                continue
+            w = values[k, b, 0]
+            x = values[k, b, 1]
+            y = values[k, b, 2]
+            z = values[k, b, 3]
+            n = np.sqrt(w * w + x * x + y * y + z * z)
+            if not (n > 0.0 and n < np.inf):
+                return k * nb + b
+            inverse = 1.0 / n
+            if k > 0 and (w * pw + x * px + y * py + z * pz) * inverse < 0.0:
+                inverse = -inverse
+            pw = w * inverse
+            px = x * inverse
+            py = y * inverse
+            pz = z * inverse
+            out[b, k, 0] = px
+            out[b, k, 1] = py
+            out[b, k, 2] = pz
+            out[b, k, 3] = pw
+    return -1
+
+
+@jit
 def node_matrices(t, q, s, given, order, parents, local, world):
     """Every node's rest local matrix T · R · S (t (N, 3), q (N, 4) (w, x, y, z), s (N, 3)) and world
     matrix (parent world · local), nodes taken in `order` (every parent before its children); where

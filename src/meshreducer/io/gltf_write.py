@@ -58,13 +58,14 @@ from typing import Any
 from urllib.parse import quote
 
 import numpy as np
+import orjson
 
 from .. import __version__
 from .._atomic import atomic_write
 from ..axes import reoriented
 from ..errors import MeshFormatError
 from ..model import Animation, Material, Mesh, Model, Skeleton, attach_animation, bone_depths
-from ..rotations import continuous_hemisphere, euler_to_quaternion
+from ..rotations import euler_to_quaternion
 from .textures import copy_texture, save_texture_bytes
 
 log = logging.getLogger(__name__)
@@ -365,20 +366,24 @@ class _Document:
                 raise MeshFormatError(f"cannot write non-finite bone {label}", self.path)
         q = euler_to_quaternion(skeleton.rotations)
         q /= np.linalg.norm(q, axis=1, keepdims=True)
-        xyzw = q[:, [1, 2, 3, 0]]
-        scales = skeleton.scales
+        # as lists once: a float() of each numpy element cost the goblin's 35 bones 0.5 ms
+        rotations = q[:, [1, 2, 3, 0]].tolist()
+        translations = skeleton.translations.tolist()
+        scaled = [False] * b if skeleton.scales is None else (skeleton.scales != 1.0).any(axis=1).tolist()
+        scales = None if skeleton.scales is None else skeleton.scales.tolist()
+        parent_list = parents.tolist()
         children: list[list[int]] = [[] for _ in range(b)]
         for bone in range(b):  # per bone, not per vertex: skeletons have tens of bones
-            if parents[bone] >= 0:
-                children[int(parents[bone])].append(bone)
+            if parent_list[bone] >= 0:
+                children[parent_list[bone]].append(bone)
         for bone in range(b):
             node: dict[str, Any] = {
                 "name": skeleton.names[bone],
-                "translation": [float(x) for x in skeleton.translations[bone]],
-                "rotation": [float(x) for x in xyzw[bone]],
+                "translation": translations[bone],
+                "rotation": rotations[bone],
             }
-            if scales is not None and not np.all(scales[bone] == 1.0):
-                node["scale"] = [float(x) for x in scales[bone]]
+            if scaled[bone]:
+                node["scale"] = scales[bone]  # type: ignore[index]
             if children[bone]:
                 node["children"] = children[bone]
             nodes.append(node)
@@ -421,9 +426,7 @@ class _Document:
         times = animation.key_times()
         if not np.isfinite(times).all() or times.min() < 0:
             raise MeshFormatError(f"animation {animation.name!r} has key times that are not >= 0", self.path)
-        q = animation.quaternions
-        q = continuous_hemisphere(q / np.linalg.norm(q, axis=-1, keepdims=True), axis=0)
-        tracks = [("translation", animation.translations), ("rotation", q[..., [1, 2, 3, 0]])]
+        tracks = [("translation", animation.translations), ("rotation", animation.quaternions)]
         scales = animation.scales
         if scales is None and skeleton.scales is not None and not np.all(skeleton.scales == 1.0):
             # no scale keys means scale 1 in the model, but the rest scale (the nodes' bind scales) in a
@@ -436,22 +439,20 @@ class _Document:
         samplers: list[dict[str, Any]] = []
         channels: list[dict[str, Any]] = []
         for target, values in tracks:
-            if not np.isfinite(values).all():
-                raise MeshFormatError(f"animation {animation.name!r} has non-finite {target} keys", self.path)
-            values32 = values.astype(np.float32)
-            keeps, steps = _keys_to_write(values32, jumps)
-            every = keeps.all(axis=1)  # (a full track as a view: a boolean gather of each cost 2 ms more)
-            for bone in range(len(skeleton)):  # per channel: tens of bones
+            by_bone = _bone_major(values, target, animation.name, self.path)
+            keeps, steps = _keys_to_write(by_bone, jumps)
+            for bone, every, step in zip(range(len(skeleton)), keeps.all(axis=1).tolist(), steps.tolist(),
+                                         strict=True):  # fmt: skip  # per channel: tens of bones
                 keep = keeps[bone]
-                key = b"" if every[bone] else keep.tobytes()
+                key = b"" if every else keep.tobytes()
                 if key not in inputs:
                     inputs[key] = self.accessor(_increasing_float32(times[keep]), 1, bounds=True)
-                track = values32[:, bone] if every[bone] else values32[keep, bone]
+                track = by_bone[bone] if every else by_bone[bone][keep]  # (a full track: a view)
                 samplers.append(
                     {
                         "input": inputs[key],
                         "output": self.accessor(track, track.shape[1]),
-                        "interpolation": "STEP" if steps[bone] else "LINEAR",
+                        "interpolation": "STEP" if step else "LINEAR",
                     }
                 )
                 channels.append({"sampler": len(samplers) - 1, "target": {"node": bone, "path": target}})
@@ -567,12 +568,32 @@ def _skin_links(
     return joints.astype(np.uint8 if bone_count <= 256 else np.uint16), weights32
 
 
+def _bone_major(values: np.ndarray, target: str, name: str, path: Path) -> np.ndarray:
+    """(B, F, c) float32 keys of (F, B, c) `values` for glTF's `target` path: rotations as unit (x, y,
+    z, w) quaternions on one hemisphere from key to key (`_gltfkernels.bone_major_keys`)."""
+    from . import _gltfkernels  # (numba kernels: only for models with animations)
+
+    f, b, c = values.shape
+    out = np.empty((b, f, c), np.float32)
+    rotations = target == "rotation"
+    bad = _gltfkernels.bone_major_keys(np.asarray(values, np.float64), rotations, out)
+    if bad >= 0:
+        what = "zero-length or non-finite" if rotations else "non-finite"
+        raise MeshFormatError(
+            f"animation {name!r} has {what} {target} keys (bone {bad % b}, key {bad // b})", path
+        )
+    return out
+
+
 def _keys_to_write(values: np.ndarray, jumps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """((B, F) mask of the keys to write of each bone's track in (F, B, C) float32 `values`, (B,) whether
+    """((B, F) mask of the keys to write of each bone's track in (B, F, C) float32 `values`, (B,) whether
     its channel is STEP rather than LINEAR) for key times whose repeats are `jumps` (F - 1,). All
     bones at once: one call per bone cost the goblin's write 16 ms of its 34 (105 channels)."""
-    f, b = values.shape[:2]
-    same_next = np.all(values[1:] == values[:-1], axis=2).T  # (B, F - 1)
+    b, f = values.shape[:2]
+    equal = values[:, 1:] == values[:, :-1]
+    same_next = equal[..., 0].copy()  # (B, F - 1); (all() over a last axis of 3 or 4 cost 0.5 ms)
+    for c in range(1, values.shape[2]):  # per component
+        same_next &= equal[..., c]
     constant = same_next.all(axis=1)
     keep = np.ones((b, f), dtype=bool)
     step = np.zeros(b, dtype=bool)
@@ -643,6 +664,15 @@ def _json_bytes(document: _Document) -> bytes:
         if document.separate:
             buffer["uri"] = quote(document.path.with_suffix(".bin").name)
         document.json["buffers"] = [buffer]
+    # orjson writes the goblin's JSON (105 channels) in 0.1 ms against json's 1.3 ms. It writes a NaN or
+    # inf as null, where json refuses it: any null sends the tree to json, which names what is wrong
+    # (a name that says "null" only costs the slower path; nothing we write is null).
+    try:
+        data = orjson.dumps(document.json)
+    except TypeError:  # (orjson.JSONEncodeError is one) a lone surrogate, an integer past 64 bits
+        data = b"null"
+    if b"null" not in data:
+        return data
     try:
         text = json.dumps(document.json, separators=(",", ":"), ensure_ascii=False, allow_nan=False)
         return text.encode("utf-8")
