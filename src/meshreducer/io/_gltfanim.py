@@ -41,7 +41,6 @@ import numpy as np
 
 from ..model import DEFAULT_FPS, Animation
 from . import _gltfkernels as kernels
-from . import _gltfpages as pages
 from ._gltfaccessors import FLOAT, accessor, floats
 from ._gltfdoc import Document, describe
 from ._gltfnodes import Nodes
@@ -838,9 +837,9 @@ def _animation(
     unit = _unit_scales(doc, mine["scale"], rest["scale"], times, left)
     if not unit:
         paths.append("scale")
-    # one block for every key array (and the scratch of _normalised): fresh memory in huge pages
+    # one block for every key array
     sizes = [f * b * PATHS[p] for p in paths]
-    block = pages.empty(sum(sizes))
+    block = np.empty(sum(sizes))
     keys: dict[str, np.ndarray | None] = dict.fromkeys(PATHS)
     start = 0
     fused = all(_direct(g, times, left) for g in mine["rotation"])

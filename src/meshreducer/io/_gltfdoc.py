@@ -14,7 +14,6 @@ import binascii
 import contextlib
 import json
 import logging
-import os
 import re
 import struct
 import urllib.parse
@@ -26,7 +25,6 @@ import numpy as np
 import orjson
 
 from ..errors import MeshFormatError
-from . import _gltfpages as pages
 
 log = logging.getLogger("meshreducer.io.gltf")
 
@@ -364,18 +362,11 @@ class Document:
 # --- the container -----------------------------------------------------------------------------------
 
 
-def _file_bytes(path: Path) -> bytes | memoryview:
-    """The file's bytes: a large one in huge pages (`_gltfpages`), the views of its buffers read in place."""
+def _file_bytes(path: Path) -> bytes:
+    """The file's bytes (the views of its buffers are read in place)."""
     try:
         with open(path, "rb") as f:
-            size = os.fstat(f.fileno()).st_size
-            if size < pages.WORTH_IT:
-                return f.read()
-            buf = pages.empty(size + 1, np.uint8)  # one more: a file that grew since is read whole below
-            n = f.readinto(memoryview(buf))
-            if n > size:
-                return memoryview(buf)[:n].tobytes() + f.read()
-            return memoryview(buf)[:n]
+            return f.read()
     except OSError as exc:
         raise MeshFormatError(f"cannot read: {exc.strerror or exc}", path) from None
 

@@ -41,12 +41,17 @@ before 6.7-10.5 ms against 8.9-14.0 ms (1.32-1.33x), now 4.6-4.9 ms against 8.7-
 What is left (py-spy, 2,500 reads): the JSON 17 %, reading the file 7 %, the key kernels about 12 %,
 and numpy and Python calls spread over channels (17 %), nodes (9 %), skin (9 %) and mesh (8 %). The
 898,752-triangle glb: 24.9 ms against 170 ms (6.8x; a second run 28.2 against 282, 10.0x).
-Where the time went and what helped: fresh memory (page faults, `_gltfpages`); numba kernels
-(`_gltfkernels`) for the key copies, which check the keys as they copy them (finite, length, scales
+Where the time went and what helped: numba kernels (`_gltfkernels`) for the key copies, which check the keys as they copy them (finite, length, scales
 of 1) and normalise the rotations on the way, the node matrices and the bind pose; field checks: each
 common case read with the fewest checks that make it safe (a group's output accessors, the channels
 and the nodes each in one pass over all of them), anything else field by field with its message; one
-primitive's arrays taken as they are, not concatenated.
+primitive's arrays taken as they are, not concatenated. Huge pages for the file and the keys (madvise)
+were tried and taken out again: here they made the goblin's read slower, 2.67-2.95 ms against
+2.23-2.54 ms without (best of 60 reads in a row; 3.3-4.1 against 2.5-3.1 ms alternated with trimesh,
+2026-12-18), as a 2 MiB page is cleared whole on first touch. Reading the file through mmap saved
+about 0.2 ms alternated (2.43-2.71 ms) and is not done: a view of the file left in the model would
+crash the program (SIGBUS) when another one truncates the file, and 0.2 ms does not pay for the
+proof that none is left.
 """
 
 from __future__ import annotations
