@@ -22,6 +22,21 @@ ROTATIONS = 1  # (x, y, z, w) quaternion tracks copied as (w, x, y, z), normalis
 UNIT = 2  # (x, y, z) tracks only looked at: are they all 1 (scales that need not be stored)?
 
 
+
+@jit(inline="always")
+def _unit_inverse(w, x, y, z, pw, px, py, pz, chained):
+    """1 / the length of quaternion (w, x, y, z), negated where (`chained`) it lies on the other
+    hemisphere from the key before, (pw, px, py, pz); 0 where it has no length (0, NaN, inf). The one
+    rule of every kernel here that makes rotation keys unit and continuous (1 / -n is -(1 / n)
+    exactly: the sign can follow)."""
+    n = np.sqrt(w * w + x * x + y * y + z * z)
+    if not (n > 0.0 and n < np.inf):
+        return 0.0
+    inverse = 1.0 / n
+    if chained and w * pw + x * px + y * py + z * pz < 0.0:
+        inverse = -inverse
+    return inverse
+
 @jit
 def scatter_tracks(words, starts, strides, bones, mode, tolerance, out):
     """out[k, bones[i], :] = key k of float32 track i, cast to float64: track i's key k starts at
@@ -45,20 +60,11 @@ def scatter_tracks(words, starts, strides, bones, mode, tolerance, out):
                 y = np.float64(words[base + 1])
                 z = np.float64(words[base + 2])
                 w = np.float64(words[base + 3])
-                # the arithmetic of normalise_keys, in its order: the same values to the bit
-                n = np.sqrt(w * w + x * x + y * y + z * z)
-                if not (n > 0.0 and n < np.inf):
+                inverse = _unit_inverse(
+                    w, x, y, z, out[k - 1, b, 0], out[k - 1, b, 1], out[k - 1, b, 2], out[k - 1, b, 3], k > 0
+                )
+                if inverse == 0.0:
                     return k * nb + b
-                inverse = 1.0 / n  # (1 / -n is -(1 / n) exactly: the sign can follow)
-                if k > 0:
-                    dot = (
-                        w * out[k - 1, b, 0]
-                        + x * out[k - 1, b, 1]
-                        + y * out[k - 1, b, 2]
-                        + z * out[k - 1, b, 3]
-                    )
-                    if dot < 0.0:
-                        inverse = -inverse
                 out[k, b, 0] = w * inverse
                 out[k, b, 1] = x * inverse
                 out[k, b, 2] = y * inverse
@@ -101,15 +107,11 @@ def normalise_keys(q):
             x = q[k, j, 1]
             y = q[k, j, 2]
             z = q[k, j, 3]
-            n = np.sqrt(w * w + x * x + y * y + z * z)
-            if not (n > 0.0 and n < np.inf):
+            inverse = _unit_inverse(
+                w, x, y, z, q[k - 1, j, 0], q[k - 1, j, 1], q[k - 1, j, 2], q[k - 1, j, 3], k > 0
+            )
+            if inverse == 0.0:
                 return k * b + j
-            if (
-                k > 0
-                and w * q[k - 1, j, 0] + x * q[k - 1, j, 1] + y * q[k - 1, j, 2] + z * q[k - 1, j, 3] < 0.0
-            ):
-                n = -n
-            inverse = 1.0 / n
             q[k, j, 0] = w * inverse
             q[k, j, 1] = x * inverse
             q[k, j, 2] = y * inverse
@@ -146,12 +148,9 @@ def bone_major_keys(values, rotations, out):
             x = values[k, b, 1]
             y = values[k, b, 2]
             z = values[k, b, 3]
-            n = np.sqrt(w * w + x * x + y * y + z * z)
-            if not (n > 0.0 and n < np.inf):
+            inverse = _unit_inverse(w, x, y, z, pw, px, py, pz, k > 0)
+            if inverse == 0.0:
                 return k * nb + b
-            inverse = 1.0 / n
-            if k > 0 and (w * pw + x * px + y * py + z * pz) * inverse < 0.0:
-                inverse = -inverse
             pw = w * inverse
             px = x * inverse
             py = y * inverse
