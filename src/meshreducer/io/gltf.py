@@ -31,27 +31,25 @@ for ``json.loads`` of the same JSON chunk; on the 898,752-triangle glb 8.9 ms ag
 not decode accessors either (strides, normalization, sparse: all still ours), so it would cost
 time and add nothing the reader needs.
 
-Speed (``python bench/gltf.py --runs 15``, best of 15, 2 cores shared with two other jobs, load
-average 3-4, 2026-12-17), against ``trimesh.load(path, force="mesh", process=False)`` in the same run:
-corpus goblin.glb 4.0 ms against 8.1 ms (2.02x; a second run 4.9 against 9.1, 1.87x); ours reads the
-skin and the 800-key animation too, trimesh the geometry only (its loader decodes every accessor,
-the animation's included, but makes no animation of them). The goal of 3x is not reached. In the same
-hour, alternating the reader before this round of work and this one (best of 40 reads each, 3 times):
-before 6.7-10.5 ms against 8.9-14.0 ms (1.32-1.33x), now 4.6-4.9 ms against 8.7-8.9 ms (1.80-1.89x).
-What is left (py-spy, 2,500 reads): the JSON 17 %, reading the file 7 %, the key kernels about 12 %,
-and numpy and Python calls spread over channels (17 %), nodes (9 %), skin (9 %) and mesh (8 %). The
-898,752-triangle glb: 24.9 ms against 170 ms (6.8x; a second run 28.2 against 282, 10.0x).
-Where the time went and what helped: numba kernels (`_gltfkernels`) for the key copies, which check the keys as they copy them (finite, length, scales
-of 1) and normalise the rotations on the way, the node matrices and the bind pose; field checks: each
-common case read with the fewest checks that make it safe (a group's output accessors, the channels
-and the nodes each in one pass over all of them), anything else field by field with its message; one
-primitive's arrays taken as they are, not concatenated. Huge pages for the file and the keys (madvise)
-were tried and taken out again: here they made the goblin's read slower, 2.67-2.95 ms against
-2.23-2.54 ms without (best of 60 reads in a row; 3.3-4.1 against 2.5-3.1 ms alternated with trimesh,
-2026-12-18), as a 2 MiB page is cleared whole on first touch. Reading the file through mmap saved
-about 0.2 ms alternated (2.43-2.71 ms) and is not done: a view of the file left in the model would
-crash the program (SIGBUS) when another one truncates the file, and 0.2 ms does not pay for the
-proof that none is left.
+Speed (``python bench/gltf.py --runs 20``, best of 20, two runs, 2026-12-18), against
+``trimesh.load(path, force="mesh", process=False)`` in the same run: corpus goblin.glb 3.4 ms against
+7.2 ms (2.13x) and 2.8 against 6.2 ms (2.21x); ours reads the skin and the 800-key animation too,
+trimesh the geometry only (its loader decodes every accessor, the animation's included, but makes no
+animation of them). The goal of 3x is not reached. The 898,752-triangle glb: 38.1 ms against 210 ms
+(5.52x) and 34.8 against 190 ms (5.48x). Read after read the goblin takes 2.2-2.5 ms; after a trimesh
+load 2.5-3.1 ms, with no page fault either way (getrusage): what trimesh's load costs ours is caches.
+Where the rest goes (py-spy, 3,000 reads alternating with trimesh): the key kernels 17 %, the JSON
+9 %, the channels and their groups 20 %, the nodes 10 %, the skin 12 %, the mesh 11 %. What helped: numba
+kernels (`_gltfkernels`) for the key copies, which check the keys as they copy them (finite, length,
+scales of 1) and normalise the rotations on the way, the node matrices and the bind pose; field
+checks: each common case read with the fewest checks that make it safe (a group's output accessors,
+the channels and the nodes each in one pass over all of them), anything else field by field with its
+message; one primitive's arrays taken as they are, not concatenated. Huge pages for the file and the
+keys (madvise) were tried and taken out again: here they made the goblin's read slower, 2.67-2.95 ms
+against 2.23-2.54 ms without (best of 60 reads in a row; 3.3-4.1 against 2.5-3.1 ms alternated with
+trimesh, 2026-12-18). Reading the file through mmap saved about 0.2 ms alternated (2.43-2.71 ms) and
+is not done: a view of the file left in the model would crash the program (SIGBUS) when another one
+truncates the file, and 0.2 ms does not pay for the proof that none is left.
 """
 
 from __future__ import annotations
