@@ -89,6 +89,21 @@ def test_convert_smd_to_obj_and_back(corpus, tmp_path):
     assert again.skeleton.names == orig.skeleton.names
 
 
+def test_convert_takes_out_as_an_argument_or_as_o_once(tmp_path):
+    from meshreducer import sample
+
+    files = sample.write(tmp_path / "in")
+    ref, walk = files["reference"], files["animation"]
+    code, _, err = run("convert", ref, "-o", tmp_path / "a.glb", "--anim", walk)
+    assert code == 0, err
+    assert len(meshreducer.load(tmp_path / "a.glb").animations) == 1
+    code, _, err = run("convert", ref, tmp_path / "b.obj", "-o", tmp_path / "c.obj")
+    assert code == 2 and "give the output file once" in err
+    code, _, err = run("convert", ref)
+    assert code == 2 and "give the output file once" in err
+    assert not (tmp_path / "b.obj").exists() and not (tmp_path / "c.obj").exists()
+
+
 def test_convert_obj_to_smd_has_one_root_bone(corpus, tmp_path):
     out = tmp_path / "cottage.smd"
     code, _, err = run("convert", corpus / "obj-cottage" / "cottage.obj", out)

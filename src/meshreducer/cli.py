@@ -129,7 +129,10 @@ def info(file: str, animations: tuple[str, ...], as_json: bool) -> None:
 
 @main.command()
 @click.argument("src", metavar="IN", type=click.Path(dir_okay=False))
-@click.argument("dst", metavar="OUT", type=click.Path(dir_okay=False))
+@click.argument("dst", metavar="[OUT]", required=False, type=click.Path(dir_okay=False))
+@click.option(
+    "-o", "--output", "output", type=click.Path(dir_okay=False), help="OUT, as reduce and lod take it."
+)
 @anim_option
 @flavor_option
 @click.option("--frame", type=float, help="Write the mesh posed at this frame of the animation.")
@@ -141,7 +144,8 @@ def info(file: str, animations: tuple[str, ...], as_json: bool) -> None:
 @force_option
 def convert(
     src: str,
-    dst: str,
+    dst: str | None,
+    output: str | None,
     animations: tuple[str, ...],
     smd_flavor: str | None,
     frame: float | None,
@@ -156,6 +160,10 @@ def convert(
     also written, one animation SMD each beside OUT (OUT_<animation>.smd). An animation SMD (skeleton
     frames, no triangles) converts to an animation SMD, every frame kept.
     """
+    if (dst is None) == (output is None):
+        raise click.UsageError("give the output file once: convert IN OUT, or convert IN -o OUT")
+    dst = dst if dst is not None else output
+    assert dst is not None
     if frame is not None and seconds is not None:
         raise click.UsageError("give --frame or --time, not both")
     refuse_overwriting(input_files(src, animations), output_files(dst), force)

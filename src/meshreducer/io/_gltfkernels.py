@@ -22,7 +22,6 @@ ROTATIONS = 1  # (x, y, z, w) quaternion tracks copied as (w, x, y, z), normalis
 UNIT = 2  # (x, y, z) tracks only looked at: are they all 1 (scales that need not be stored)?
 
 
-
 @jit(inline="always")
 def _unit_inverse(w, x, y, z, pw, px, py, pz, chained):
     """1 / the length of quaternion (w, x, y, z), negated where (`chained`) it lies on the other
@@ -36,6 +35,7 @@ def _unit_inverse(w, x, y, z, pw, px, py, pz, chained):
     if chained and w * pw + x * px + y * py + z * pz < 0.0:
         inverse = -inverse
     return inverse
+
 
 @jit
 def scatter_tracks(words, starts, strides, bones, mode, tolerance, out):
