@@ -447,6 +447,24 @@ def test_bad_input(tmp_path, case):
     assert info.value.line == line and fragment in message, message
 
 
+_FORBIDDEN = [c for c in range(32) if c not in (9, 10, 11, 12, 13)]
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.data())
+def test_a_control_byte_anywhere_is_refused_on_its_line(tmp_path, data):
+    # the scan looks for line ends 8 bytes at a time: a control byte in any place of a word, and in
+    # the last bytes of the file where no whole word is left, is found on its own line
+    text = NODES.encode()
+    at = data.draw(st.integers(0, len(text)), label="at")
+    byte = data.draw(st.sampled_from(_FORBIDDEN), label="byte")
+    broken = text[:at] + bytes([byte]) + text[at:]
+    p = put(tmp_path, broken, "control.smd")
+    with pytest.raises(MeshFormatError) as info:
+        smd.read_animation(p)
+    assert info.value.line == text[:at].count(b"\n") + 1 and "binary" in str(info.value), str(info.value)
+
+
 def test_random_bytes_and_zip(tmp_path):
     noise = np.random.default_rng(1).integers(0, 256, 4096, dtype=np.uint8).tobytes()
     buf = io.BytesIO()

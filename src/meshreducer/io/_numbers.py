@@ -270,6 +270,14 @@ def _first_blank(w):
 
 
 @jit(inline="always")
+def first_control(w):
+    """Index (0..8, 8 for none) of the first control byte (< 32: a line end, a tab, ...) of word w."""
+    x = w & _LOW7
+    # 0x9F - x has its high bit set exactly where x < 0x20 (no borrow: x < 0x80); bytes >= 0x80 are not
+    return np.int64(ctz((np.uint64(0x9F9F9F9F9F9F9F9F) - x) & ~w & _HIGH) >> _U3)
+
+
+@jit(inline="always")
 def _first_dot(w):
     """Index (0..8, 8 for none) of the first '.' of word w."""
     y = w ^ _DOTS

@@ -25,8 +25,10 @@ from ._numbers import (
     INEXACT,
     INT_POW10,
     POW10,
+    first_control,
     float_token,
     int_token,
+    load8,
     parse_int,
     swar_decimal,
 )
@@ -443,10 +445,18 @@ def _scan(buf, comments, status, nodes, skeleton, times, mat_span, triangles, ve
     nxt_line = np.int64(0)  # where the next line starts; n + 1 after the last one
     while nxt_line <= n and code == E_OK:
         pos = nxt_line
-        # The line's end, refusing the control bytes no text file holds (all but tab, LF, VT, FF, CR).
+        # The line's end, refusing the control bytes no text file holds (all but tab, LF, VT, FF, CR),
+        # 8 bytes at a time up to the next control byte (byte by byte, this loop was 2.6 ms of the
+        # 10.2 ms scan of the goblin's 1.7 MB animation)
         e = pos
         binary = False
         while e < n:
+            if e + 8 <= n:
+                k = first_control(load8(buf, e))
+                if k == 8:
+                    e += 8
+                    continue
+                e += k
             c = buf[e]
             if c < 32:
                 if c == 10:
