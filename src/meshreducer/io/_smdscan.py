@@ -446,8 +446,9 @@ def _scan(buf, comments, status, nodes, skeleton, times, mat_span, triangles, ve
     while nxt_line <= n and code == E_OK:
         pos = nxt_line
         # The line's end, refusing the control bytes no text file holds (all but tab, LF, VT, FF, CR),
-        # 8 bytes at a time up to the next control byte (byte by byte, this loop was 2.6 ms of the
-        # 10.2 ms scan of the goblin's 1.7 MB animation)
+        # 8 bytes at a time up to the next control byte. Byte by byte, the goblin's 1.7 MB animation
+        # scanned in 10.1-12.7 ms, now 6.0-6.9 ms (compiled kernels, mean of 200 scans, three
+        # alternations, 2026-12-18; the byte loop alone, JIT-compiled: 2.6 ms)
         e = pos
         binary = False
         while e < n:
