@@ -377,13 +377,12 @@ def load(path: Path) -> Document:
     if data[:4] == GLB_MAGIC:
         json_bytes, bin_chunk = _glb_chunks(path, data)
         return Document(path, _parse_json(path, json_bytes, in_glb=True), bin_chunk)
-    if path.suffix.lower() == ".glb" and not bytes(data[:64]).lstrip(b" \t\r\n\xef\xbb\xbf").startswith(b"{"):
-        head = bytes(data[:4])
-        raise MeshFormatError(f"not a GLB file: it starts with {head!r}, not b'glTF'", path)
-    return Document(path, _parse_json(path, bytes(data), in_glb=False), None)
+    if path.suffix.lower() == ".glb" and not data[:64].lstrip(b" \t\r\n\xef\xbb\xbf").startswith(b"{"):
+        raise MeshFormatError(f"not a GLB file: it starts with {data[:4]!r}, not b'glTF'", path)
+    return Document(path, _parse_json(path, data, in_glb=False), None)
 
 
-def _glb_chunks(path: Path, data: bytes | memoryview) -> tuple[bytes, memoryview | None]:
+def _glb_chunks(path: Path, data: bytes) -> tuple[bytes, memoryview | None]:
     """The JSON chunk's bytes and the BIN chunk (None without one), every length checked."""
 
     def fail(message: str) -> NoReturn:
