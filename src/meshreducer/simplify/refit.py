@@ -35,6 +35,7 @@ import numpy as np
 
 from .._jit import kernel
 from .quadrics import quadric_error
+from .topology import fill_corner_lists
 
 # weight of the pull towards the collapse's position, against the samples' (per unit area). Measured
 # (metrics.surface_distance, 50,000 samples; bunny, goblin and dwarf at 50/25/10%, 2026-12-18): 0.05
@@ -245,26 +246,14 @@ def _nearest_kept(first, neighbours, kept):
     return out
 
 
-@kernel
-def _fans(tri_pos, n):
-    """Each vertex's triangles: corners[vfirst[v]:vfirst[v] + vcount[v]] are triangle numbers."""
-    vcount = np.zeros(n, dtype=np.int64)
-    for t in range(tri_pos.shape[0] // 3):
-        for k in range(3):
-            vcount[tri_pos[3 * t + k]] += 1
-    vfirst = np.zeros(n, dtype=np.int64)
-    total = np.int64(0)
-    for v in range(n):
-        vfirst[v] = total
-        total += vcount[v]
-    fill = vfirst.copy()
-    out = np.empty(total, dtype=np.int64)
-    for t in range(tri_pos.shape[0] // 3):
-        for k in range(3):
-            v = tri_pos[3 * t + k]
-            out[fill[v]] = t
-            fill[v] += 1
-    return vfirst, vcount, out
+def _fans(tris: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each vertex's triangles: corners[vfirst[v]:vfirst[v] + vcount[v]] are triangle numbers (the
+    collapses' corner lists, `topology.fill_corner_lists`, over the simplified triangles)."""
+    vfirst = np.empty(n, dtype=np.int64)
+    vcount = np.empty(n, dtype=np.int32)
+    adj = np.empty(len(tris), dtype=np.int32)
+    fill_corner_lists(tris.astype(np.int32), np.ones(len(tris) // 3, dtype=np.int8), vfirst, vcount, adj)
+    return vfirst, vcount.astype(np.int64), (adj // 3).astype(np.int64)
 
 
 @kernel
