@@ -1210,6 +1210,54 @@ def _model_arrays(m) -> dict:
     return out
 
 
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    st.integers(1, 5),
+    st.integers(1, 40),
+    st.lists(st.sampled_from([3, 3, 3, 4, 7]), min_size=5, max_size=5),
+    st.lists(
+        st.tuples(
+            st.integers(0, 4),
+            st.integers(0, 39),
+            st.integers(0, 2),
+            st.sampled_from([1.0 + 9 * 2.0**-23, 1.0 - 9 * 2.0**-23, 1.5, 0.0, float("nan"), float("inf")]),
+        ),
+        max_size=3,
+    ),
+    st.integers(0, 2**32 - 1),
+)
+def test_unit_scale_check_finds_every_key_off_1(tracks, keys, strides, bad, seed):
+    """The scale tracks' check (`scatter_tracks` in UNIT mode; packed tracks are counted in one run,
+    any other key by key) against numpy: -1 when every component is 1 within the tolerance, else the
+    first failing track's first failing key (key x bones + bone), whatever the stride."""
+    from meshreducer.io import _gltfkernels
+
+    rng = np.random.default_rng(seed)
+    tolerance = 8 * 2.0**-23
+    strides = np.array(strides[:tracks], dtype=np.int64)
+    starts = np.cumsum(
+        np.concatenate([[rng.integers(0, 3)], strides[:-1] * keys + rng.integers(0, 3, tracks - 1)])
+    )
+    words = np.ones(int(starts[-1] + strides[-1] * keys + rng.integers(0, 3)), dtype=np.float32)
+    words += rng.integers(-8, 9, words.size).astype(np.float32) * np.float32(2.0**-24)  # within 8 steps
+    for track, key, component, value in bad:
+        if track < tracks and key < keys:
+            words[starts[track] + key * strides[track] + component] = value
+    bones = np.sort(rng.choice(tracks + 3, tracks, replace=False)).astype(np.int64)
+    nb = int(bones[-1]) + 1
+    got = _gltfkernels.scatter_tracks(
+        words, starts, strides, bones, _gltfkernels.UNIT, tolerance, np.empty((keys, nb, 0))
+    )
+    want = -1
+    for i in range(tracks):
+        rows = np.stack([words[starts[i] + np.arange(keys) * strides[i] + c] for c in range(3)], axis=1)
+        ok = (np.abs(rows.astype(np.float64) - 1.0) <= tolerance).all(axis=1)
+        if not ok.all():
+            want = int(np.argmax(~ok)) * nb + int(bones[i])
+            break
+    assert got == want
+
+
 @pytest.mark.corpus
 def test_goblin_fast_paths_read_as_the_field_by_field_ones(goblin_glb, tmp_path, monkeypatch):
     """The reader's fast paths (all channels, nodes and output accessors checked at once, keys copied

@@ -36,8 +36,10 @@ Speed (``python bench/gltf.py --runs 20``, best of 20, two runs, 2026-12-18), ag
 7.2 ms (2.13x) and 2.8 against 6.2 ms (2.21x); ours reads the skin and the 800-key animation too,
 trimesh the geometry only (its loader decodes every accessor, the animation's included, but makes no
 animation of them). The goal of 3x is not reached. The 898,752-triangle glb: 38.1 ms against 210 ms
-(5.52x) and 34.8 against 190 ms (5.48x). Read after read the goblin takes 2.2-2.5 ms; after a trimesh
-load 2.5-3.1 ms, with no page fault either way (getrusage): what trimesh's load costs ours is caches.
+(5.52x) and 34.8 against 190 ms (5.48x). Read after read the goblin takes 2.0-2.5 ms at best. Once
+`scipy.spatial` is imported (trimesh imports it), the mean doubles: 4.0-4.6 ms a read, each touching
+about 780 fresh pages (3 MB: the file's bytes and the keys), as if malloc gave the heap back to the
+system between reads; the best read stays at 2.0 ms (getrusage, 200 reads in a row, 2026-12-18).
 Where the rest goes (py-spy, 3,000 reads alternating with trimesh): the key kernels 17 %, the JSON
 9 %, the channels and their groups 20 %, the nodes 10 %, the skin 12 %, the mesh 11 %. What helped: numba
 kernels (`_gltfkernels`) for the key copies, which check the keys as they copy them (finite, length,
@@ -47,9 +49,12 @@ the channels and the nodes each in one pass over all of them), anything else fie
 message; one primitive's arrays taken as they are, not concatenated. Huge pages for the file and the
 keys (madvise) were tried and taken out again: here they made the goblin's read slower, 2.67-2.95 ms
 against 2.23-2.54 ms without (best of 60 reads in a row; 3.3-4.1 against 2.5-3.1 ms alternated with
-trimesh, 2026-12-18). Reading the file through mmap saved about 0.2 ms alternated (2.43-2.71 ms) and
-is not done: a view of the file left in the model would crash the program (SIGBUS) when another one
-truncates the file, and 0.2 ms does not pay for the proof that none is left.
+trimesh, 2026-12-18). Reading the file through mmap saved about 0.2 ms alternated (2.43-2.71 ms), and
+with scipy.spatial imported it left 16 fresh pages a read instead of 780 (mean 2.4 against 4.0 ms), but
+the best-of-20 bench did not move (2.46x against 2.41x). It is not done: a view of the file left in the
+model would crash the program (SIGBUS) when another one truncates the file, and the gain does not pay
+for the proof that none is left. The scale check counts a packed track's components in one vector
+loop (`scatter_tracks`, UNIT): 0.081 -> 0.017 ms of the goblin's read (best of 300 calls, compiled).
 """
 
 from __future__ import annotations
