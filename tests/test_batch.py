@@ -768,6 +768,35 @@ def test_glb_outputs(source: Path, tmp_path: Path) -> None:
     assert [a.name for a in lod.animations] == ["Goblin_Anim"]
 
 
+@pytest.mark.parametrize("lod_set", [False, True], ids=["reductions", "lod-set"])
+def test_glb_inputs_keep_their_own_animations(tmp_path: Path, lod_set: bool) -> None:
+    """A glTF that carries its own animation (as Blender writes characters): plain reductions and a
+    LOD set measured in its poses are made, and every LOD keeps the animation. (The batch once
+    failed on such a file with an internal error: it matched the model's animations against the
+    attached files' only.)"""
+    if not b.gltf_available():
+        pytest.skip("this installation has no glTF writer yet (meshreducer.io.gltf)")
+    from meshreducer import sample
+    from meshreducer.io import load, save
+
+    src, out = tmp_path / "src", tmp_path / "out"
+    src.mkdir()
+    model = sample.load()
+    save(model, src / "lizard.glb")
+    settings = b.Settings(formats=("glb",)) if lod_set else _settings(formats=("glb",))
+    result = b.run_batch(b.plan_batch([src], out, settings), jobs=1)
+    assert result.count("made") == 1, [o.reason for o in result.failed]
+    record = result.outcomes[0].record
+    assert record["animations"] == [sample.ANIMATION]
+    levels = record["levels"]
+    assert len(levels) == (3 if lod_set else 2)
+    for level, figures in enumerate(levels, start=1):
+        lod = load(out / f"lizard_lod{level}.glb")
+        assert lod.mesh.triangle_count == figures["triangles"] < model.mesh.triangle_count
+        assert [a.name for a in lod.animations] == [sample.ANIMATION]
+        assert lod.animations[0].frame_count == model.animations[0].frame_count
+
+
 # -------------------------------------------------------------------------------------------- report
 
 PLAYWRIGHT = ROOT / "tests" / "clients" / "node_modules" / "playwright-core"

@@ -153,7 +153,9 @@ def _load(task: Task):
     from .io import load
 
     model = load(task.path, animations=[a for a, _ in task.animations])
-    for animation, (_, fps) in zip(model.animations, task.animations, strict=True):
+    # the attached files' animations follow the model's own (a glTF's), which keep their rates
+    attached = model.animations[len(model.animations) - len(task.animations) :]
+    for animation, (_, fps) in zip(attached, task.animations, strict=True):
         if fps is not None and fps > 0:
             animation.fps = float(fps)
     if model.mesh.triangle_count == 0:
