@@ -93,3 +93,28 @@ def test_reduce_and_lod_take_glb_in_and_write_glb_out(corpus, tmp_path):
     assert facts["measured"] == "posed" and facts["placement"] == "optimal"
     for lv in facts["levels"]:
         assert meshreducer.load(tmp_path / "set" / lv["file"]).mesh.triangle_count == lv["triangles"]
+
+
+def test_compare_lays_a_characters_smd_and_its_glb_on_each_other(corpus, goblin, tmp_path):
+    """compare turns B into A's up axis where both formats fix one (the Source goblin is Z-up, Blender's
+    glb of it Y-up), and plays B's own animation at A's frames (the SMD reads at an assumed 30 fps,
+    the glb holds 24): both lie on each other, bind and posed. An OBJ keeps its coordinates as they are
+    (ours of an SMD stays Z-up), so it is not turned."""
+    glb = corpus / "gltf-goblin-blender" / "goblin.glb"
+    code, out, err = run("compare", goblin[0], glb, "--json", "--samples", "20000")
+    assert code == 0, err
+    assert json.loads(out)["hausdorff_rel"] < 1e-6
+    code, out, err = run("compare", goblin[0], glb, "--samples", "20000")
+    assert code == 0 and "B turned from Y-up into A's Z-up" in out, err
+    code, out, err = run(
+        "compare", goblin[0], glb, "--anim", goblin[1], "--frames", "4", "--json", "--samples", "20000"
+    )
+    assert code == 0, err
+    posed = json.loads(out)
+    assert len(posed["frames"]) == 4 and posed["hausdorff_rel"] < 1e-5  # float32 in the glb
+    code, _, err = run("convert", goblin[0], tmp_path / "g.obj")
+    assert code == 0, err
+    code, out, err = run("compare", goblin[0], tmp_path / "g.obj", "--samples", "20000")
+    assert code == 0 and "turned" not in out, err
+    code, out, err = run("compare", goblin[0], tmp_path / "g.obj", "--json", "--samples", "20000")
+    assert json.loads(out)["hausdorff_rel"] < 1e-9

@@ -173,3 +173,34 @@ def test_a_posed_reference_gives_what_posed_distance_gives():
     # without animations: the bind pose, as surface_distance measures it
     bind = PosedReference(model, (), samples=3_000).distance(lods[1])
     assert bind["hausdorff"] == surface_distance(model.mesh, lods[1].mesh, samples=3_000)["hausdorff"]
+
+
+def test_posed_distance_pairs_b_by_frame_or_by_time():
+    """B's own animation of A's name is played at A's frame where it has as many frames (an SMD's rate
+    is only assumed, so the same 41 frames may be labelled another fps), else at A's time (a resampled
+    copy): an identical surface is 0 apart either way, and a rate change with other frame counts is not."""
+    from dataclasses import replace
+
+    from meshreducer import sample
+    from meshreducer.metrics import posed_distance
+
+    a = sample.load()
+    walk = a.animations[0]
+    assert walk.frame_count == 41
+
+    def with_walk(animation):
+        b = a.copy()
+        b.animations = [animation]
+        return b
+
+    relabelled = replace(walk, fps=walk.fps * 0.8)  # the same frames, another rate
+    resampled = replace(
+        walk, translations=walk.translations[::2], rotations=walk.rotations[::2], fps=walk.fps / 2
+    )  # every other frame at half the rate: the same poses at the same times
+    sped_up = replace(resampled, fps=walk.fps)  # half the frames at the full rate: twice as fast
+    for b, apart in ((relabelled, False), (resampled, False), (sped_up, True)):
+        d = posed_distance(a, with_walk(b), frames=5, samples=2_000, seed=1)
+        assert len(d["frames"]) == 5
+        assert (d["hausdorff_rel"] > 1e-3) == apart, (b.frame_count, b.fps, d["hausdorff_rel"])
+        if not apart:
+            assert d["hausdorff_rel"] < 1e-9

@@ -49,6 +49,20 @@ def reoriented(model: Model, up_axis: str) -> Model:
     return out
 
 
+# the formats whose files fix their up axis: SMD is Z-up, glTF Y-up (the spec's); an OBJ says nothing
+# (its "y" is a guess, and our writer keeps a model's coordinates as they are: an SMD's stay Z-up)
+_FIXED_AXIS = ("smd-source", "smd-goldsrc", "gltf")
+
+
+def aligned(model: Model, like: Model) -> Model:
+    """`model` turned into `like`'s up axis when both come from formats that fix theirs (SMD, glTF),
+    so that a character's SMD and its glb lie on each other; else `model` itself (an OBJ keeps its
+    coordinates as they are)."""
+    if model.up_axis == like.up_axis or model.format not in _FIXED_AXIS or like.format not in _FIXED_AXIS:
+        return model
+    return reoriented(model, like.up_axis)
+
+
 def _turned_skeleton(skeleton: Skeleton, roots: np.ndarray, c: np.ndarray) -> Skeleton:
     translations = skeleton.translations.copy()
     rotations = skeleton.rotations.copy()

@@ -361,12 +361,20 @@ def compare(
     are skinned at the same frames and compared in each: the worst frame's Hausdorff distance and the
     RMS over the frames.
     """
+    from .axes import aligned
     from .metrics import posed_distance, surface_distance
 
     ma, mb = load_model(a, animations), load_model(b)
     for path, m in ((a, ma), (b, mb)):
         if m.mesh.triangle_count == 0:
             raise MeshFormatError("has no triangles to compare", path)
+    turned = aligned(mb, ma)  # a character's SMD against its glb: both in A's axes
+    turn_note = (
+        f"B turned from {mb.up_axis.upper()}-up into A's {ma.up_axis.upper()}-up"
+        if turned is not mb
+        else None
+    )
+    mb = turned
     posed = bool(ma.animations)
     if posed and (mb.skeleton is None or mb.mesh.bone_ids is None):
         raise MeshFormatError("has no skin to pose with the animations; compare it without --anim", b)
@@ -395,6 +403,8 @@ def compare(
         f"B: {b} ({mb.mesh.triangle_count:,} triangles)",
         f"diagonal of A: {d['diagonal']:.6g}",
     ]
+    if turn_note:
+        lines.append(turn_note)
     if posed:
         worst = max(d["frames"], key=lambda r: r["hausdorff"])
         names = sorted({r["animation"] for r in d["frames"]})

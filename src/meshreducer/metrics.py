@@ -460,9 +460,12 @@ class PosedReference:
         def frame(i: int) -> dict:
             animation, f = self.jobs[i]
             side_a, rng = self._side(i)
-            # the same time in both: B's animation may hold other keys (a tool that resampled it)
-            when = float(np.interp(f, np.arange(animation.frame_count), animation.key_times()))
-            pb, _ = skin_model(b, theirs[id(animation)], when, loop=False)
+            # B's animation at the same frame where it holds as many (an SMD's rate is only assumed: the
+            # goblin's SMD reads at 30 fps, its glb says 24), else at the same time (a tool resampled it)
+            other = theirs[id(animation)]
+            keys = other if other.frame_count == animation.frame_count else animation
+            when = float(np.interp(f, np.arange(keys.frame_count), keys.key_times()))
+            pb, _ = skin_model(b, other, when, loop=False)
             d = _between(side_a, _Side(replace(b.mesh, positions=pb), self.samples, rng, True), self.samples)
             row = {"animation": animation.name, "frame": f}
             for key in ("hausdorff", "mean", "rms"):
@@ -510,8 +513,8 @@ def posed_distance(
     progress: Callable[[float], None] | None = None,
 ) -> dict:
     """How far apart two skinned models are while they animate: `surface_distance` between A and B
-    skinned at the same times of the same animations (frames of A's animation; B's is played at the
-    time of that frame, whatever keys it holds).
+    skinned in the same poses of the same animations (frames of A's animation; B's is played at the
+    same frame where it has as many frames, else at the time of that frame, whatever keys it holds).
 
     `animations`: A's animations (objects, names or indices; all of them by default); an animation B
     does not have (by name) is attached to B's skeleton, matching bones by name. `frames`: "all", a
