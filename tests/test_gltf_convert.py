@@ -118,3 +118,36 @@ def test_compare_lays_a_characters_smd_and_its_glb_on_each_other(corpus, goblin,
     assert code == 0 and "turned" not in out, err
     code, out, err = run("compare", goblin[0], tmp_path / "g.obj", "--json", "--samples", "20000")
     assert json.loads(out)["hausdorff_rel"] < 1e-9
+
+
+def test_an_smd_animation_plays_on_a_gltf_character_in_its_axes(tmp_path):
+    """An animation SMD (Z-up keys) attached to a glTF model (Y-up) is turned into the model's axes: the
+    sample written as glb with its walk, and the walk's SMD attached to it, pose alike at every frame
+    (they stood 90 degrees apart before)."""
+    from meshreducer import sample
+
+    paths = sample.write(tmp_path)
+    glb = tmp_path / "lizard.glb"
+    meshreducer.save(sample.load(), glb)
+    model = meshreducer.load(glb, animations=[paths["animation"]])
+    own, attached = model.animations
+    assert own.frame_count == attached.frame_count == 41 and model.up_axis == "y"
+    diagonal = model.mesh.diagonal()
+    for frame in (0, 13, 40):
+        a, _ = meshreducer.skin_model(model, 0, frame=frame)
+        b, _ = meshreducer.skin_model(model, 1, frame=frame)
+        assert np.abs(a - b).max() < 1e-5 * diagonal  # float32 in the glb
+    code, _, err = run(
+        "reduce", glb, "-o", tmp_path / "lod.glb", "--ratio", "0.5", "--anim", paths["animation"]
+    )
+    assert code == 0, err
+    assert [a.name for a in meshreducer.load(tmp_path / "lod.glb").animations] == [own.name, attached.name]
+
+
+def test_the_source_goblins_animation_on_blenders_goblin_glb(corpus, goblin):
+    model = meshreducer.load(corpus / "gltf-goblin-blender" / "goblin.glb", animations=[goblin[1]])
+    diagonal = model.mesh.diagonal()
+    for frame in (0, 240, 799):  # the SMD's frames are the glb's (Blender exported at 24 fps)
+        a, _ = meshreducer.skin_model(model, 0, frame=frame)
+        b, _ = meshreducer.skin_model(model, 1, frame=frame)
+        assert np.abs(a - b).max() < 1e-5 * diagonal

@@ -415,6 +415,22 @@ def test_dropping_a_reference_then_its_animation(window, qtbot, corpus, messages
 
 
 @pytest.mark.corpus
+def test_an_smd_animation_added_to_a_glb_stands_as_its_own(window, qtbot, corpus):
+    """The goblin's animation SMD (Z-up) added to Blender's goblin.glb (Y-up) plays in the glb's axes."""
+    from meshreducer.anim import skin_model
+
+    w = window()
+    assert w.open_path(corpus / "gltf-goblin-blender" / "goblin.glb")
+    qtbot.waitUntil(lambda: w.state.original is not None, timeout=10_000)
+    assert w.state.add_animations([corpus / "source-goblin" / "Goblin_Anim.smd"])
+    model = w.state.original
+    assert len(model.animations) == 2
+    a, _ = skin_model(model, 0, frame=240)
+    b, _ = skin_model(model, 1, frame=240)
+    assert np.abs(a - b).max() < 1e-5 * model.mesh.diagonal()
+
+
+@pytest.mark.corpus
 def test_camera_mouse_keys_wheel_and_reset(window, qtbot, corpus):
     from PySide6.QtCore import QEvent, QPoint, QPointF, Qt
     from PySide6.QtGui import QMouseEvent, QWheelEvent

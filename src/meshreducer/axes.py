@@ -10,6 +10,7 @@ rotation of -90 degrees about X); Y-up to Z-up is its inverse, (x, y, z) -> (x, 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -61,6 +62,17 @@ def aligned(model: Model, like: Model) -> Model:
     if model.up_axis == like.up_axis or model.format not in _FIXED_AXIS or like.format not in _FIXED_AXIS:
         return model
     return reoriented(model, like.up_axis)
+
+
+def attach_animations(model: Model, animations: Sequence[Animation], up_axis: str = "z") -> None:
+    """Attach `animations`, whose keys are in `up_axis` (an animation SMD's are Z-up), to `model`,
+    turned into the model's own axes on the way: an SMD's walk played on a glTF character (Y-up) stands
+    up as the glTF's own animations do."""
+    before = len(model.animations)
+    model.add_animations(animations)
+    if model.up_axis != up_axis and model.skeleton is not None:
+        c, roots = turn(up_axis, model.up_axis), model.skeleton.parents < 0
+        model.animations[before:] = [_turned_animation(a, roots, c) for a in model.animations[before:]]
 
 
 def _turned_skeleton(skeleton: Skeleton, roots: np.ndarray, c: np.ndarray) -> Skeleton:

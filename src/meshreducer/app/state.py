@@ -20,6 +20,7 @@ from PySide6.QtCore import QObject, Signal
 
 from .. import io as mio
 from ..anim import euler_to_matrix, pose_model
+from ..axes import attach_animations
 from ..errors import MeshFormatError
 from ..model import Model
 from .lodset import (
@@ -191,9 +192,9 @@ class ViewerState(QObject):
         counts = [len(m.animations) for m in others]
         try:
             anims = [mio.load_animation(p) for p in paths]
-            model.add_animations(anims)
+            attach_animations(model, anims)  # (an SMD's keys turned into a glTF's axes)
             for m in others:
-                m.add_animations(anims)
+                attach_animations(m, anims)
         except Exception as e:
             model.animations[:] = before
             for m, n in zip(others, counts, strict=True):

@@ -62,14 +62,17 @@ def _existing(path: str | PathLike[str]) -> Path:
 
 
 def load(path: str | PathLike[str], animations: Iterable[str | PathLike[str]] = ()) -> Model:
-    """Read a model; attach animation SMDs to its skeleton, matching bones by name."""
+    """Read a model; attach animation SMDs to its skeleton, matching bones by name (turned into the
+    model's axes: a glTF is Y-up, an SMD Z-up)."""
+    from ..axes import attach_animations
+
     p = Path(path)
     _, reader, _ = _format(p)
     with summarised(p):
         model = reader(_existing(p))
     anims = [load_animation(a) for a in animations]
     if anims:
-        model.add_animations(anims)
+        attach_animations(model, anims)
     return model
 
 
