@@ -10,6 +10,8 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from .simplify.names import METHODS, PLACEMENTS
+
 MANIFEST = "manifest.jsonl"
 STATE_FOLDER = ".meshreducer-batch"  # in OUT: what discovery learnt of SMD files, the thumbnails
 FACTS_FILE = "smd-facts.json"
@@ -167,7 +169,7 @@ class Settings:
     measure: bool = False  # plain reductions: measure each one's Hausdorff and RMS distance
     # where a quadric collapse puts its vertex; "auto": on an input vertex ("vertex") when the LODs
     # are written as Source SMDs (studiomdl gives a LOD vertex the weights of the LOD0 vertex it
-    # matches, else silently the nearest one's), else "optimal" (or as simplify.quadric.PLACEMENTS says)
+    # matches, else silently the nearest one's), else "optimal" (or one of simplify.names.PLACEMENTS)
     placement: str = "auto"
     lod: LodOptions | None = None
     poses: str = "auto"  # "auto": weigh the animations' poses; "bind": the bind pose only
@@ -190,11 +192,11 @@ class Settings:
                 raise BatchUsageError(f"format {f!r}: this installation has no glTF writer")
         if len(set(self.formats)) != len(self.formats):
             raise BatchUsageError("a format is named twice")
-        if self.method not in ("quadric", "shortest-edge"):
+        if self.method not in METHODS:
             raise BatchUsageError(f"unknown method {self.method!r}")
         if self.smd_flavor not in (None, "source", "goldsrc"):
             raise BatchUsageError(f"unknown SMD flavor {self.smd_flavor!r}")
-        if self.placement not in ("auto", "optimal", "quadric", "vertex"):
+        if self.placement != "auto" and self.placement not in PLACEMENTS:
             raise BatchUsageError(f"unknown placement {self.placement!r}")
         if self.poses not in ("auto", "bind"):
             raise BatchUsageError(f"unknown poses {self.poses!r} (auto or bind)")

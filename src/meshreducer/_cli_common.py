@@ -13,6 +13,7 @@ import click
 from ._console import KernelNotice
 from .errors import Cancelled, MeshFormatError, SimplifyError
 from .model import Model
+from .simplify.names import METHODS, PLACEMENTS
 
 EXIT_BAD_INPUT = 2
 
@@ -182,7 +183,7 @@ def parse_size(value: str) -> tuple[int, int]:
 
 method_option = click.option(
     "--method",
-    type=click.Choice(["quadric", "shortest-edge"]),
+    type=click.Choice(METHODS),
     default="quadric",
     show_default=True,
     help="quadric edge collapse, or the original program's shortest-edge collapse.",
@@ -190,7 +191,7 @@ method_option = click.option(
 # for commands that write LOD sets: Source SMDs need every LOD vertex on a LOD0 vertex
 set_placement_option = click.option(
     "--placement",
-    type=click.Choice(["auto", "optimal", "quadric", "vertex"]),
+    type=click.Choice(["auto", *PLACEMENTS]),
     default="auto",
     show_default=True,
     help="Where the kept vertices go: on the input's own vertices (vertex), where each collapse's error is "

@@ -41,6 +41,7 @@ from ._cli_common import (
 from ._console import Progress
 from .errors import MeshFormatError
 from .model import Animation, Model
+from .simplify.names import PLACEMENTS
 
 
 @click.group(cls=Group, context_settings={"help_option_names": ["-h", "--help"]})
@@ -236,7 +237,7 @@ def _embedded_animation_files(model: Model, src: str, dst: str) -> list[tuple[An
 )
 @click.option(
     "--placement",
-    type=click.Choice(["optimal", "quadric", "vertex"]),
+    type=click.Choice(PLACEMENTS),
     default="optimal",
     show_default=True,
     help="Where the kept vertices go (quadric method): where each collapse's error is least, then fitted "

@@ -23,6 +23,7 @@ from ..anim import euler_to_matrix, pose_model
 from ..axes import attach_animations
 from ..errors import MeshFormatError
 from ..model import Model
+from ..simplify.names import METHODS
 from .lodset import (
     AUTO,
     TARGETS,
@@ -39,7 +40,6 @@ from .worker import LodMaker, LodWorker, ReductionWorker, Simplifier, Worker
 log = logging.getLogger(__name__)
 
 MODEL_SUFFIXES = (".obj", ".smd", ".glb", ".gltf")
-METHODS = ("quadric", "shortest-edge")
 MODES = ("textured", "wireframe", "both")
 COMPARE = ("result", "original", "both")  # what the view shows once a result exists
 FLAVORS = ("source", "goldsrc")

@@ -12,11 +12,12 @@ from collections.abc import Callable
 
 from ..errors import SimplifyError
 from ..model import Model
+from .names import METHODS
 from .poses import Poses, pose_matrices, resolve_poses
 
 log = logging.getLogger(__name__)
 
-METHODS = {"quadric": "quadric", "shortest-edge": "shortest_edge"}  # method name -> module of simplify_mesh
+_MODULES = dict(zip(METHODS, ("quadric", "shortest_edge"), strict=True))  # the module of each simplify_mesh
 
 
 def target_triangles(count: int, ratio: float | None, triangles: int | None, max_error: float | None) -> int:
@@ -74,11 +75,11 @@ def simplify_with_info(
     ``source_triangles``: for each output triangle, the input triangle it descends from; and ``poses``:
     the (animation name, frame) pairs it weighed.
     """
-    if method not in METHODS:
+    if method not in _MODULES:
         raise SimplifyError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     mesh = model.mesh
     target = target_triangles(mesh.triangle_count, ratio, triangles, max_error)
-    module = importlib.import_module(f".{METHODS[method]}", __package__)
+    module = importlib.import_module(f".{_MODULES[method]}", __package__)
     simplify_mesh = module.simplify_mesh
     accepted = {
         name

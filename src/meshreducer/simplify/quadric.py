@@ -93,6 +93,7 @@ from .collapse import (
     vertex_flags,
     why_stuck,
 )
+from .names import PLACEMENTS
 from .pose_quadrics import add_pose_quadrics, normalised_pose_matrices
 from .quadrics import (
     AQ0,
@@ -118,7 +119,6 @@ from .wedges import compact_mesh, wedge_attributes, wedge_links, weld_mesh
 log = logging.getLogger(__name__)
 
 STRATEGIES = ("passes", "heap")
-PLACEMENTS = ("optimal", "quadric", "vertex")  # where the kept vertices go (simplify_mesh)
 # a sorted pass stops at PASS_BOUND x the cost of its goal-th candidate, and after removing PASS_FRACTION of
 # the triangles still to go (at least PASS_MIN): edges touched in a pass wait for the next one, so a pass
 # that takes most of the work defers cheap fresh edges behind dear stale ones (bunny to 10%: Hausdorff
