@@ -751,6 +751,20 @@ def test_changed_lod_options_rerun_and_unchanged_skip(lod_run: dict, tmp_path: P
     assert not (out / "goldsrc-dwarf" / "ref_lod2.smd").exists()
 
 
+def test_an_earlier_batchs_output_below_a_source_is_not_made_again(tmp_path: Path) -> None:
+    """A batch whose OUT lies inside its source folder, then another into a second OUT: the first OUT's
+    LODs are no models of the second (they were: LODs of LODs), and the plan says why it left them."""
+    from meshreducer import sample
+
+    src = tmp_path / "project"
+    sample.write(src / "creature")
+    first = b.run_batch(b.plan_batch([src], src / "lods", _settings()), jobs=1)
+    assert first.count("made") == 1
+    plan = b.plan_batch([src], src / "lods-again", _settings())
+    assert [m.id for m in plan.models] == ["creature/creature.smd"]
+    assert any(str(src / "lods") in note and "earlier batch" in note for note in plan.notes)
+
+
 # ------------------------------------------------------------------------------------------ formats
 
 

@@ -25,6 +25,7 @@ from ._atomic import atomic_write
 from ._batch_settings import (
     FACTS_FILE,
     FORMAT_EXTENSIONS,
+    MANIFEST,
     MODEL_EXTENSIONS,
     RACY_NS,
     STATE_FOLDER,
@@ -310,10 +311,18 @@ def _common_root(sources: Sequence[Path]) -> Path:
     return Path(os.path.commonpath([str(f) for f in folders]))
 
 
-def _walk(sources: Sequence[Path], out: Path) -> tuple[list[Path], list[Path], set[Path]]:
+def _earlier_out(folder: Path) -> bool:
+    """Whether `folder` is another batch's OUT (its state folder and manifest): LODs, not models."""
+    return (folder / STATE_FOLDER).is_dir() and (folder / MANIFEST).is_file()
+
+
+def _walk(
+    sources: Sequence[Path], out: Path, skipped: list[Path] | None = None
+) -> tuple[list[Path], list[Path], set[Path]]:
     """(model-like files, .qc files, files that are only context) below `sources`, sorted; hidden
-    folders and OUT left out. A source that is a file brings the SMD and .qc files beside it as
-    context: its animations, not models of the batch."""
+    folders, OUT and an earlier batch's OUT below a source (added to `skipped`) left out. A source that
+    is a file brings the SMD and .qc files beside it as context: its animations, not models of the
+    batch."""
     extensions = {".obj", ".smd", ".qc"} | ({".glb", ".gltf"} if gltf_available() else set())
     files: set[Path] = set()
     context: set[Path] = set()
@@ -334,6 +343,11 @@ def _walk(sources: Sequence[Path], out: Path) -> tuple[list[Path], list[Path], s
             dirs[:] = sorted(
                 d for d in dirs if not d.startswith(".") and (here / d).resolve() != out_resolved
             )
+            earlier = [d for d in dirs if _earlier_out(here / d)]
+            if earlier:
+                dirs[:] = [d for d in dirs if d not in earlier]
+                if skipped is not None:
+                    skipped += [here / d for d in earlier]
             files.update(here / n for n in names if Path(n).suffix.lower() in extensions)
     context -= files
     ordered = sorted(files | context)
@@ -370,7 +384,11 @@ def plan_batch(
     root = _common_root(srcs)
     plan = Plan(srcs, root, out_path, settings, [])
     facts_cache = _FactsCache(out_path / STATE_FOLDER / FACTS_FILE)
-    candidates, qcs, context = _walk(srcs, out_path)
+    earlier: list[Path] = []
+    candidates, qcs, context = _walk(srcs, out_path, earlier)
+    plan.notes += [
+        f"{d}: an earlier batch's output (its manifest is there); its files are left out" for d in earlier
+    ]
 
     references: list[Path] = []
     animations: dict[Path, list[str]] = {}
