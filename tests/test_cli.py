@@ -325,6 +325,48 @@ def test_render_writes_what_the_extension_says(tmp_path, gl_context, suffix, mag
         assert image.size == (64, 48)
 
 
+def test_render_and_convert_pose_with_the_animation_asked_for(tmp_path, gl_context):
+    """--animation picks by name or by number (a glb's own animation and an --anim SMD may share a
+    name): the sample with its walk and the walk played backwards, at frame 10 of each."""
+    from dataclasses import replace
+
+    from PIL import Image
+
+    from meshreducer import sample
+    from meshreducer.io import save
+
+    paths = sample.write(tmp_path)
+    model = sample.load()
+    walk = model.animations[0]
+    back = replace(walk, name="back", translations=walk.translations[::-1], rotations=walk.rotations[::-1])
+    model.animations.append(back)
+    save(model, tmp_path / "back.smd", animation="back")
+    common = [
+        paths["reference"],
+        "--anim",
+        paths["animation"],
+        "--anim",
+        tmp_path / "back.smd",
+        "--frame",
+        "10",
+    ]
+    images = {}
+    for pick in ("0", "1", "back"):
+        out = tmp_path / f"r{pick}.png"
+        code, _, err = run("render", *common, "--animation", pick, "-o", out, "--size", "200x150")
+        assert code == 0, err
+        with Image.open(out) as image:
+            images[pick] = np.asarray(image).copy()
+    assert np.array_equal(images["1"], images["back"]) and not np.array_equal(images["0"], images["1"])
+    code, _, err = run("render", *common[:-2], "--animation", "1", "-o", tmp_path / "x.png")
+    assert code == 2 and "--frame or --time" in err
+    code, _, err = run("convert", *common, "--animation", "1", tmp_path / "posed.obj")
+    assert code == 0, err
+    posed = meshreducer.load(tmp_path / "posed.obj").mesh.positions
+    want, _ = meshreducer.skin_model(sample.load(), 0, frame=walk.frame_count - 11)  # back's frame 10
+    assert np.abs(np.sort(posed, axis=0) - np.sort(want, axis=0)).max() < 1e-4
+
+
 def test_render_refuses_an_image_type_it_does_not_write(tmp_path):
     code, _, err = run("render", _tiny_obj(tmp_path), "-o", tmp_path / "quad.gif")
     assert code == 2 and ".png" in err and len(stderr_lines(err)) == 1

@@ -129,6 +129,12 @@ anim_option = click.option(
     type=click.Path(dir_okay=False),
     help="An animation SMD (repeatable).",
 )
+animation_option = click.option(
+    "--animation",
+    "animation_name",
+    help="Which animation to pose with: its name (an --anim file's stem, or one the model holds) or its "
+    "number from 0 in the order `info` lists them; default the first.",
+)
 flavor_option = click.option(
     "--smd-flavor",
     type=click.Choice(["goldsrc", "source"]),
@@ -147,7 +153,10 @@ def pick_animation(model: Model, name: str | None, frame: float | None, seconds:
         try:
             animation = model.animation(name)
         except KeyError as e:
-            raise click.UsageError(str(e.args[0])) from None
+            # (a number picks by position: a glb's own animation and an --anim SMD may share a name)
+            if not (name.isdigit() and int(name) < len(model.animations)):
+                raise click.UsageError(str(e.args[0])) from None
+            animation = model.animations[int(name)]
     last = animation.frame_count - 1
     if frame is not None and not 0 <= frame <= last:
         raise click.BadParameter(f"{animation.name} has frames 0..{last}", param_hint="--frame")

@@ -13,6 +13,7 @@ import click
 from ._atomic import atomic_write
 from ._cli_common import (
     anim_option,
+    animation_option,
     fail,
     force_option,
     input_files,
@@ -34,8 +35,9 @@ log = logging.getLogger("meshreducer")
     "-o", "--output", "dst", required=True, type=click.Path(dir_okay=False), help="The image to write."
 )
 @anim_option
-@click.option("--frame", type=float, help="Frame of the (first) animation to show.")
-@click.option("--time", "seconds", type=float, help="Time (seconds) of the (first) animation to show.")
+@click.option("--frame", type=float, help="Frame of the animation to show.")
+@click.option("--time", "seconds", type=float, help="Time (seconds) of the animation to show.")
+@animation_option
 @click.option(
     "--mode", type=click.Choice(["textured", "wireframe", "both"]), default="textured", show_default=True
 )
@@ -50,6 +52,7 @@ def render(
     animations: tuple[str, ...],
     frame: float | None,
     seconds: float | None,
+    animation_name: str | None,
     mode: str,
     size: str,
     yaw: float,
@@ -75,7 +78,9 @@ def render(
     refuse_overwriting(input_files(src, animations, model), [Path(dst)], force)
     animation = None
     if frame is not None or seconds is not None:
-        animation = pick_animation(model, None, frame, seconds)
+        animation = pick_animation(model, animation_name, frame, seconds)
+    elif animation_name is not None:
+        raise click.UsageError("--animation picks what --frame or --time poses: give one of them")
     try:
         image = render_image(
             model,

@@ -23,6 +23,7 @@ from . import __version__
 from ._cli_common import (
     Group,
     anim_option,
+    animation_option,
     fail,
     flavor_for,
     flavor_option,
@@ -138,9 +139,7 @@ def info(file: str, animations: tuple[str, ...], as_json: bool) -> None:
 @flavor_option
 @click.option("--frame", type=float, help="Write the mesh posed at this frame of the animation.")
 @click.option("--time", "seconds", type=float, help="Write the mesh posed at this time (seconds).")
-@click.option(
-    "--animation", "animation_name", help="Which --anim to pose with (file stem); default the first."
-)
+@animation_option
 @click.option("--fps", type=float, help="Frame rate of the animations (SMD files carry none; default 30).")
 @force_option
 def convert(
