@@ -204,3 +204,19 @@ def test_posed_distance_pairs_b_by_frame_or_by_time():
         assert (d["hausdorff_rel"] > 1e-3) == apart, (b.frame_count, b.fps, d["hausdorff_rel"])
         if not apart:
             assert d["hausdorff_rel"] < 1e-9
+
+
+def test_posed_distance_pairs_two_animations_of_one_name_by_place():
+    """A model with two animations of one name (a glb's own and an SMD given with it): each of A's is
+    played against B's at the same place, so a model is 0 apart from its copy."""
+    from dataclasses import replace
+
+    from meshreducer import sample
+    from meshreducer.metrics import posed_distance
+
+    a = sample.load()
+    walk = a.animations[0]
+    a.animations.append(replace(walk, translations=walk.translations[::-1], rotations=walk.rotations[::-1]))
+    assert [x.name for x in a.animations] == [walk.name, walk.name]
+    d = posed_distance(a, a.copy(), frames=[10], samples=2_000, seed=1)
+    assert len(d["frames"]) == 2 and d["hausdorff_rel"] < 1e-9

@@ -449,9 +449,16 @@ class PosedReference:
         if b.skeleton is None or b.mesh.bone_ids is None:
             raise ValueError("posed distance needs two skinned models (skeletons and bone links)")
         theirs: dict[int, Animation] = {}
+        place = {id(x): i for i, x in enumerate(self.a.animations)}
         for animation, _ in self.jobs:
             if id(animation) not in theirs:
-                other = next((x for x in b.animations if x.name == animation.name), None)
+                # B's animation at A's place where the names agree there (a LOD's copies, even of two
+                # of one name: a glb's own and an SMD of it), else the first of A's name
+                i = place.get(id(animation), -1)
+                if 0 <= i < len(b.animations) and b.animations[i].name == animation.name:
+                    other = b.animations[i]
+                else:
+                    other = next((x for x in b.animations if x.name == animation.name), None)
                 theirs[id(animation)] = (
                     other if other is not None else attach_animation(animation, b.skeleton)
                 )
