@@ -125,11 +125,8 @@ def continuous_hemisphere(quaternions: np.ndarray, axis: int = 0) -> np.ndarray:
     on opposite hemispheres takes the long way round (glTF clients interpolate as stored)."""
     q = np.moveaxis(np.array(quaternions, dtype=np.float64), axis, 0)
     if len(q) > 1:
-        # (component by component: a sum over the last axis of 4 cost 1.1 ms of the goblin's 28,000 keys)
-        a, b = q[1:], q[:-1]
-        flips = sum(a[..., c] * b[..., c] for c in range(q.shape[-1])) < 0.0
-        if flips.any():
-            # a flip at key k flips every later key too: the sign is the running parity of the flips
-            sign = np.cumprod(np.where(flips, -1.0, 1.0), axis=0)
-            q[1:] *= sign[..., None]
+        dots = np.sum(q[1:] * q[:-1], axis=-1)
+        # a flip at key k flips every later key too: the sign is the running parity of the flips
+        sign = np.cumprod(np.where(dots < 0.0, -1.0, 1.0), axis=0)
+        q[1:] *= sign[..., None]
     return np.moveaxis(q, 0, axis)
