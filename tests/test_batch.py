@@ -811,6 +811,34 @@ def test_glb_inputs_keep_their_own_animations(tmp_path: Path, lod_set: bool) -> 
         assert lod.animations[0].frame_count == model.animations[0].frame_count
 
 
+@pytest.mark.parametrize("lod_set", [False, True], ids=["reductions", "lod-set"])
+def test_a_glbs_animation_goes_beside_its_smd_lods(tmp_path: Path, lod_set: bool) -> None:
+    """SMD LODs of a glTF that holds an animation get it as an animation SMD beside them (an SMD
+    reference holds none: the batch once wrote LODs with nothing to play). A second run finds the
+    model unchanged; a run to glb only removes the file."""
+    if not b.gltf_available():
+        pytest.skip("this installation has no glTF writer yet (meshreducer.io.gltf)")
+    from meshreducer import sample
+    from meshreducer.io import load, save
+
+    src, out = tmp_path / "src", tmp_path / "out"
+    src.mkdir()
+    save(sample.load(), src / "lizard.glb")
+    settings = b.Settings(formats=("smd",)) if lod_set else _settings(formats=("smd",))
+    result = b.run_batch(b.plan_batch([src], out, settings), jobs=1)
+    assert result.count("made") == 1, [o.reason for o in result.failed]
+    walk = out / f"lizard_{sample.ANIMATION}.smd"
+    record = result.outcomes[0].record
+    assert [o["path"] for o in record["outputs"] if o["format"] == "smd-animation"] == [walk.name]
+    lod = load(out / "lizard_lod1.smd", animations=[walk])
+    assert lod.animations[0].frame_count == 41 and len(lod.skeleton) == len(sample.load().skeleton)
+    again = b.run_batch(b.plan_batch([src], out, settings), jobs=1)
+    assert [(o.status, o.reason) for o in again.outcomes] == [("skipped", "unchanged")]
+    settings = b.Settings(formats=("glb",)) if lod_set else _settings(formats=("glb",))
+    b.run_batch(b.plan_batch([src], out, settings), jobs=1)
+    assert not walk.exists() and (out / "lizard_lod1.glb").is_file()
+
+
 # -------------------------------------------------------------------------------------------- report
 
 PLAYWRIGHT = ROOT / "tests" / "clients" / "node_modules" / "playwright-core"

@@ -151,3 +151,64 @@ def test_the_source_goblins_animation_on_blenders_goblin_glb(corpus, goblin):
         a, _ = meshreducer.skin_model(model, 0, frame=frame)
         b, _ = meshreducer.skin_model(model, 1, frame=frame)
         assert np.abs(a - b).max() < 1e-5 * diagonal
+
+
+def _posed_gap(glb_model, smd_model, frame: float) -> float:
+    """Largest distance between the two models' skinned vertices at `frame` of their first animations,
+    the SMD's turned into the glb's Y-up as convert turns it ((x, y, z) -> (x, z, -y))."""
+    a, _ = meshreducer.skin_model(glb_model, 0, frame=frame)
+    b, _ = meshreducer.skin_model(smd_model, 0, frame=frame)
+    return worst_gap(a, b[:, [0, 2, 1]] * [1.0, 1.0, -1.0])
+
+
+def test_reduce_and_lod_of_a_glb_to_smd_write_its_animation_beside(tmp_path):
+    """An SMD reference holds no animation, so `reduce` and `lod` of a glTF that holds one write it as
+    an animation SMD beside the SMDs, as convert does (they once wrote none: a Source set made from
+    a glb had nothing to play). Played on the LOD, it poses as the glb's LOD does."""
+    from meshreducer import sample
+
+    glb = tmp_path / "lizard.glb"
+    meshreducer.save(sample.load(), glb)
+    code, out, err = run("reduce", glb, "-o", tmp_path / "half.smd", "--ratio", "0.5", "-q")
+    assert code == 0, err
+    walk = tmp_path / f"half_{sample.ANIMATION}.smd"
+    assert walk.is_file()
+    code, out, err = run("reduce", glb, "-o", tmp_path / "half.glb", "--ratio", "0.5")
+    assert code == 0, err
+    lod_glb = meshreducer.load(tmp_path / "half.glb")
+    lod_smd = meshreducer.load(tmp_path / "half.smd", animations=[walk])
+    assert lod_smd.animations[0].frame_count == 41
+    diagonal = lod_glb.mesh.diagonal()
+    for frame in (0, 20, 40):
+        assert _posed_gap(lod_glb, lod_smd, frame) < 1e-5 * diagonal
+
+    code, out, err = run("lod", glb, "-o", tmp_path / "set", "--format", "smd", "--levels", "2")
+    assert code == 0, err
+    anim = tmp_path / "set" / f"lizard_{sample.ANIMATION}.smd"
+    assert f"{anim}: animation '{sample.ANIMATION}'" in out
+    facts = json.loads((tmp_path / "set" / "lods.json").read_text())
+    assert facts["animation_files"] == [{"animation": sample.ANIMATION, "file": anim.name}]
+    for level in (0, 1, 2):
+        lod = meshreducer.load(tmp_path / "set" / f"lizard_lod{level}.smd", animations=[anim])
+        assert lod.animations[0].frame_count == 41
+    code, out, err = run("lod", glb, "-o", tmp_path / "glbs", "--format", "glb", "--levels", "2")
+    assert code == 0, err  # a glTF set holds the animation in every file: none beside
+    assert sorted(p.name for p in (tmp_path / "glbs").iterdir()) == [
+        "lizard_lod0.glb", "lizard_lod1.glb", "lizard_lod2.glb", "lods.json"
+    ]  # fmt: skip
+    assert json.loads((tmp_path / "glbs" / "lods.json").read_text())["animation_files"] == []
+
+
+def test_an_animation_named_like_a_lod_file_gets_another_name(tmp_path):
+    """set_files never gives an animation SMD the name of a LOD file of the set."""
+    from meshreducer import sample
+    from meshreducer.lod import LodSet, set_files
+
+    glb = tmp_path / "lizard.glb"
+    model = sample.load()
+    model.animations[0].name = "lod1"
+    meshreducer.save(model, glb)
+    model = meshreducer.load(glb)
+    where = set_files(LodSet([], "source", 1.0, "vertex", glb, ["lod1"]), tmp_path / "set", model)
+    assert where.animations == {0: tmp_path / "set" / "lizard_lod1_animation.smd"}
+    assert where.animations[0] in where.possible

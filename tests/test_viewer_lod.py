@@ -440,9 +440,13 @@ def test_save_writes_the_set_and_asks_before_overwriting(
         main, ["lod", str(paths["reference"]), "--anim", str(paths["animation"]), "-o", str(cli), "-q"]
     )
     assert result.exit_code == 0, result.output
-    assert {p.name for p in cli.iterdir() if p.suffix != ".png"} == {
+    # and the walk: the window's model is the built-in sample, whose own file holds it (the CLI's
+    # came in an animation SMD, which exists already)
+    assert {p.name for p in cli.iterdir() if p.suffix != ".png"} | {"creature_walk.smd"} == {
         p.name for p in out.iterdir() if p.suffix != ".png"
     }
+    walk = meshreducer.load(out / "creature_lod1.smd", animations=[out / "creature_walk.smd"]).animations[0]
+    assert walk.frame_count == model.animations[0].frame_count
     cli_facts = json.loads((cli / "lods.json").read_text())
     assert set(cli_facts) == set(facts) and set(cli_facts["levels"][1]) == set(facts["levels"][1])
     assert [lv["triangles"] for lv in cli_facts["levels"]] == [lv["triangles"] for lv in facts["levels"]]

@@ -28,6 +28,7 @@ from ._batch_plan import ModelPlan, Plan
 from ._batch_settings import MANIFEST, RACY_NS, STATE_FOLDER, THUMBNAILS, relative, stamp
 
 _HASH_CHUNK = 1 << 20
+ANIMATION = "smd-animation"  # an output's format: an animation a glTF holds, as an SMD beside its LODs
 
 
 def sha256_file(path: Path) -> str:
@@ -143,9 +144,11 @@ class Job:
 
 def _expected_outputs(model: ModelPlan, record: dict) -> list[str]:
     """The outputs the plan gives the levels `record` made (all of plain reductions; a LOD chain may
-    end sooner), and its QC fragment if it wrote one."""
+    end sooner), its QC fragment if it wrote one, and the animation SMDs it wrote (their names follow
+    the input's animations, which its hash covers)."""
     made = {0} | {lv.get("level") for lv in record.get("levels", [])}
     expected = [o.path.as_posix() for o in model.outputs if o.level in made]
+    expected += [o["path"] for o in record.get("outputs", []) if o.get("format") == ANIMATION]
     if any(o.get("format") == "qc" for o in record.get("outputs", [])):
         expected.append(model.qc.as_posix() if model.qc is not None else "(no QC fragment planned)")
     return sorted(expected)

@@ -28,7 +28,7 @@ from typing import Any
 
 from . import __version__
 from ._atomic import atomic_write
-from ._batch_cache import cache_key, input_entry, sha256_file, thumbnail_path
+from ._batch_cache import ANIMATION, cache_key, input_entry, sha256_file, thumbnail_path
 from ._batch_settings import CRASH_HOOK, DELAY_HOOK, Settings, relative
 
 log = logging.getLogger("meshreducer.batch")
@@ -296,6 +296,8 @@ def _make(task: Task, record: dict) -> None:
         files = [target_path] + ([target_path.with_suffix(beside)] if beside else [])
         outputs.append(_output(out, name, level, fmt, files))
         _delay_hook()
+    outputs += _animation_outputs(model, out, [p for (fmt, _), p in written.items() if fmt == "smd"],
+                                  {o[2] for o in task.outputs}, settings)  # fmt: skip
     if chain is not None and task.qc is not None and targets.get("smd") == "source" and len(chain) > 1:
         qc = out / task.qc
         _remove_temporaries(qc)
@@ -306,6 +308,33 @@ def _make(task: Task, record: dict) -> None:
     _remove_stale(task, out, outputs)
     if task.thumbnail:
         _draw(model, [lods[k] for k in sorted(lods) if k > 0], out / thumbnail_path(record))
+
+
+def _animation_outputs(
+    model, out: Path, smds: list[Path], planned: set[str], settings: Settings
+) -> list[dict]:
+    """The animations the model's own file holds (a glTF's), each written as an animation SMD beside
+    its SMD LODs (STEM_<animation>.smd, `io.animation_smd_path`): an SMD reference holds none. A name
+    the plan gives another output is not written over (warned)."""
+    from .io import animation_smd_path, own_animations, save
+
+    own = own_animations(model) if smds else []
+    if not own:
+        return []
+    first = smds[0]
+    reference = first.with_name(re.sub(r"_lod\d+$", "", first.stem) + ".smd")
+    outputs, taken = [], set(planned)
+    for a in own:
+        path = animation_smd_path(reference, a.name)
+        name = relative(path, out)
+        if name in taken:
+            log.warning("%s: animation %r not written, the name is another output's", path, a.name)
+            continue
+        taken.add(name)
+        _remove_temporaries(path)
+        save(model, path, flavor=_flavor(settings, model), animation=a)
+        outputs.append(_output(out, name, None, ANIMATION, [path]))
+    return outputs
 
 
 def _output(out: Path, name: str, level: int | None, fmt: str, files: list[Path]) -> dict:

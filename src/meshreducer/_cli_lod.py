@@ -148,7 +148,7 @@ def lod(
         placement = placement_for(target)
     lods = LodSet([], target, pixels, placement, Path(ref), [a.name for a in model.animations], frames)
     # checked before the work: every name a set of this model could have (an earlier, longer one too)
-    planned = _with_qc(set_files(lods, folder), qc_file)
+    planned = _with_qc(set_files(lods, folder, model), qc_file)
     existing = planned.existing()
     if existing and not force:
         bar.close()
@@ -175,6 +175,9 @@ def lod(
         notes.append(f"QC fragment: {where.qc} (paste it into your model's .qc, beside $body)")
     elif target == "goldsrc":
         notes.append("GoldSrc has no $lod: the LOD SMDs are written for use as separate models")
+    notes += [
+        f"{p}: animation {lods.chain[0].model.animations[i].name!r}" for i, p in where.animations.items()
+    ]
     if len(lods.chain) == 1:
         notes.append("no LOD was made: the first level would not be 1.5x smaller (or passed --max-error)")
     if quiet:

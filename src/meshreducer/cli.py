@@ -10,8 +10,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
-import re
 import sys
 import time
 from pathlib import Path
@@ -188,29 +186,33 @@ def convert(
             model = anim.posed_model(model, animation, time=seconds)
         save_model(model, dst, smd_flavor)
         return
-    embedded = _embedded_animation_files(model, src, dst) if Path(dst).suffix.lower() == ".smd" else []
+    embedded = _embedded_animation_files(model, dst)
     refuse_overwriting(input_files(src, animations, model), [path for _, path in embedded], force)
+    _save_with_animations(model, dst, smd_flavor)
+
+
+def _embedded_animation_files(model: Model, dst: str) -> list[tuple[Animation, Path]]:
+    """(animation, the animation SMD it goes to) for the animations IN itself holds (glTF), when OUT
+    is an SMD: an SMD reference holds none (`io.animation_smd_path`). --anim files exist already."""
+    from .io import animation_smd_path, own_animations
+
+    if Path(dst).suffix.lower() != ".smd":
+        return []
+    return [(a, animation_smd_path(dst, a.name)) for a in own_animations(model)]
+
+
+def _save_with_animations(model: Model, dst: str, smd_flavor: str | None, quiet: bool = False) -> None:
+    """Save `model` to `dst`, and to an SMD its own animations beside it (`_embedded_animation_files`)."""
     save_model(model, dst, smd_flavor)
+    embedded = _embedded_animation_files(model, dst)
     if embedded:
         from .io import save
 
         flavor = flavor_for(model, smd_flavor)
         for a, path in embedded:
             save(model, path, flavor=flavor, animation=a)
-            click.echo(f"{path}: animation {a.name!r}, {a.frame_count} frames at {a.fps:g} fps")
-
-
-def _embedded_animation_files(model: Model, src: str, dst: str) -> list[tuple[Animation, Path]]:
-    """(animation, the animation SMD to write it to) for the animations IN itself holds (glTF): an
-    SMD reference holds no animation, so they go beside it, named OUT_<animation>.smd."""
-    out = Path(dst)
-    files = []
-    for a in model.animations:
-        if a.source is None or not os.path.samefile(a.source, src):
-            continue  # an --anim file of the user's: it exists already
-        stem = re.sub(r"[^\w.-]+", "_", a.name).strip("_") or "animation"
-        files.append((a, out.with_name(f"{out.stem}_{stem}.smd")))
-    return files
+            if not quiet:
+                click.echo(f"{path}: animation {a.name!r}, {a.frame_count} frames at {a.fps:g} fps")
 
 
 @main.command()
@@ -286,7 +288,8 @@ def reduce(
     if model.mesh.triangle_count == 0:
         bar.close()
         no_triangles(src, "reduce")
-    refuse_overwriting(input_files(src, animations, model), output_files(dst), force)
+    embedded = [path for _, path in _embedded_animation_files(model, dst)]
+    refuse_overwriting(input_files(src, animations, model), [*output_files(dst), *embedded], force)
     reduced, facts = simplify_with_info(
         model,
         ratio=ratio,
@@ -301,7 +304,7 @@ def reduce(
     )
     bar(1.0)
     bar.stage("saving")
-    save_model(reduced, dst, smd_flavor)
+    _save_with_animations(reduced, dst, smd_flavor, quiet=True)
     bar.close()
     elapsed = time.perf_counter() - started
     if quiet:
@@ -322,6 +325,8 @@ def reduce(
         f"{Path(src).name}: {before:,} -> {after:,} triangles ({percent(after / before if before else 0)}), "
         f"{model.mesh.vertex_count:,} -> {reduced.mesh.vertex_count:,} vertices{error}, {elapsed:.2f} s -> {dst}"
     )
+    for a, path in _embedded_animation_files(reduced, dst):
+        click.echo(f"{path}: animation {a.name!r}, {a.frame_count} frames at {a.fps:g} fps")
 
 
 def _frames(value: str) -> str | int:

@@ -323,15 +323,19 @@ class SetFiles:
     qc: Path | None
     # every name a set of this model and kind could have (an earlier set with more levels too)
     possible: list[Path]
+    # an SMD set of a model whose file holds animations (a glTF's): each, by its place in the model's
+    # animations, and the animation SMD it is written to (an SMD reference holds none)
+    animations: dict[int, Path] = field(default_factory=dict)
 
     def existing(self) -> list[Path]:
         return [p for p in self.possible if p.exists()]
 
 
-def set_files(lods: LodSet, folder: str | os.PathLike[str]) -> SetFiles:
+def set_files(lods: LodSet, folder: str | os.PathLike[str], model: Model | None = None) -> SetFiles:
     """The files `lods` is saved as in `folder`: NAME_lodK.ext per level (from 1, as ``meshreducer lod``;
     from 0 for glTF, and when the set's kind is not the reference's, so that the set is complete),
-    lods.json, and for Source NAME_lod.qc."""
+    lods.json, and for Source NAME_lod.qc. An SMD set of a model whose file holds animations (`model`,
+    else LOD0's) has NAME_<animation>.smd for each too, so that a glTF character's set is complete."""
     out = Path(folder)
     target = TARGETS[lods.target]
     stem, suffix = lods.stem, target.suffix
@@ -344,7 +348,24 @@ def set_files(lods: LodSet, folder: str | os.PathLike[str]) -> SetFiles:
     if suffix == ".obj":
         possible += [p.with_suffix(".mtl") for p in possible]
     possible += [out / "lods.json"] + ([qc] if qc is not None else [])
-    return SetFiles(out, files, reference, out / "lods.json", qc, possible)
+    animations = {}
+    if model is None and lods.chain:
+        model = getattr(lods.chain[0], "model", None)  # batch plans with levels only
+    if suffix == ".smd" and model is not None:
+        from .io import animation_smd_path, own_animations
+
+        own = {id(a) for a in own_animations(model)}
+        taken = {p.name.lower() for p in possible}
+        for i, a in enumerate(model.animations):
+            if id(a) not in own:
+                continue  # an animation SMD given with the model: it exists already
+            path = animation_smd_path(out / f"{stem}.smd", a.name)
+            while path.name.lower() in taken:  # an animation named "lod1", or two of one name
+                path = path.with_name(f"{path.stem}_animation.smd")
+            taken.add(path.name.lower())
+            animations[i] = path
+            possible.append(path)
+    return SetFiles(out, files, reference, out / "lods.json", qc, possible, animations)
 
 
 def write_set(lods: LodSet, where: SetFiles) -> list[Path]:
@@ -366,11 +387,20 @@ def write_set(lods: LodSet, where: SetFiles) -> list[Path]:
     for level, path in where.files.items():
         mio.save(lods.chain[level].model, path, **({"flavor": flavor} if flavor else {}))
         written.append(path)
+    reference = lods.chain[0].model
+    for i, path in where.animations.items():
+        mio.save(reference, path, flavor=flavor, animation=reference.animations[i])
+        written.append(path)
     facts = {
         "source": str(lods.source) if lods.source is not None else "",
         "animations": list(lods.animations),
         "measured": "posed" if lods.animations else "bind pose",
         "frames_per_animation": lods.frames if lods.animations else 0,
+        # the animation SMDs written beside an SMD set of a glTF (its own animations)
+        "animation_files": [
+            {"animation": reference.animations[i].name, "file": os.path.relpath(p, out)}
+            for i, p in where.animations.items()
+        ],
         "pixels": lods.pixels,
         "placement": lods.placement,
         "screen_height": SCREEN_HEIGHT,

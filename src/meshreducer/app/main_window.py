@@ -401,7 +401,7 @@ class MainWindow(QMainWindow):
         files = s.lod_files(folder)
         existing = files.existing()
         if existing:
-            written = {*files.files.values(), files.json, files.qc}
+            written = {*files.files.values(), *files.animations.values(), files.json, files.qc}
             written |= {p.with_suffix(".mtl") for p in files.files.values() if p.suffix == ".obj"}
             replaced = [p for p in existing if p in written]
             kept = [p for p in existing if p not in written]

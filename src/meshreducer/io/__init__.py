@@ -8,6 +8,8 @@ Warnings that repeat while one file is read or written are collapsed into one li
 from __future__ import annotations
 
 import logging
+import os
+import re
 from collections.abc import Callable, Iterable
 from os import PathLike
 from pathlib import Path
@@ -91,3 +93,27 @@ def save(model: Model, path: str | PathLike[str], **options) -> None:
     _, _, writer = _format(p)
     with summarised(p):
         writer(model, p, **options)
+
+
+def own_animations(model: Model) -> list[Animation]:
+    """The animations `model`'s own file holds (a glTF's), not the animation SMDs attached to it."""
+    if model.source is None:
+        return []
+    own = []
+    for a in model.animations:
+        try:
+            if a.source is not None and os.path.samefile(a.source, model.source):
+                own.append(a)
+        except OSError:  # a file gone since it was read: compared by name
+            if a.source is not None and Path(a.source).resolve() == Path(model.source).resolve():
+                own.append(a)
+    return own
+
+
+def animation_smd_path(out: str | PathLike[str], name: str) -> Path:
+    """Where an animation named `name` goes beside the SMD reference `out`: OUT_<name>.smd (the name
+    cut to letters, digits, '.', '-' and '_'). An SMD reference holds no animation, so the animations a
+    glTF holds are written so when it becomes SMDs (convert, reduce, lod, batch)."""
+    o = Path(out)
+    stem = re.sub(r"[^\w.-]+", "_", name).strip("_") or "animation"
+    return o.with_name(f"{o.stem}_{stem}.smd")
