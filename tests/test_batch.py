@@ -765,6 +765,29 @@ def test_an_earlier_batchs_output_below_a_source_is_not_made_again(tmp_path: Pat
     assert any(str(src / "lods") in note and "earlier batch" in note for note in plan.notes)
 
 
+@pytest.mark.parametrize("where", ["beside", "below"])
+def test_a_lod_set_below_a_source_is_not_made_again(tmp_path: Path, where: str) -> None:
+    """The files of a set `meshreducer lod` wrote below a source (into a folder of its own, or beside
+    the reference) are no models of a batch (they were: LODs of LODs); the reference beside them
+    is, and the plan says what it left out."""
+    from click.testing import CliRunner
+
+    from meshreducer import sample
+    from meshreducer.cli import main
+
+    src = tmp_path / "project"
+    paths = sample.write(src / "creature")
+    folder = src / "creature" / ("lods" if where == "below" else "")
+    args = ["lod", str(paths["reference"]), "--anim", str(paths["animation"]), "-o", str(folder), "-q"]
+    if where == "beside":
+        args += ["--format", "obj"]  # LOD0 copied too, each level with its .mtl
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 0, result.output
+    plan = b.plan_batch([src], tmp_path / "out", _settings())
+    assert [m.id for m in plan.models] == ["creature/creature.smd"]
+    assert any(str(folder).rstrip("/") in note and "LOD set" in note for note in plan.notes), plan.notes
+
+
 # ------------------------------------------------------------------------------------------ formats
 
 

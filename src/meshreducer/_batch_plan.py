@@ -316,13 +316,32 @@ def _earlier_out(folder: Path) -> bool:
     return (folder / STATE_FOLDER).is_dir() and (folder / MANIFEST).is_file()
 
 
+def _lod_set_files(folder: Path, names: Sequence[str]) -> set[str]:
+    """The names in `folder` that the LOD set its lods.json describes (`meshreducer lod`, the window's
+    Save LOD set) wrote: the levels below LOD0, LOD0 where the set holds a copy (NAME_lod0), the
+    animation SMDs beside them, and an OBJ's or .gltf's files beside those. LOD0 as the reference
+    itself stays a model. An unreadable lods.json is no set's."""
+    try:
+        with open(folder / "lods.json", encoding="utf-8") as f:
+            facts = json.load(f)
+        listed = [lv["file"] for lv in facts["levels"] if lv["level"] > 0 or "_lod0." in lv["file"]]
+        listed += [a["file"] for a in facts.get("animation_files", [])]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return set()
+    present = set(names)
+    written = {n for n in listed if isinstance(n, str) and n in present}  # names in this folder only
+    stems = {Path(n).stem for n in written}
+    written |= {n for n in present if Path(n).stem in stems and Path(n).suffix.lower() in (".mtl", ".bin")}
+    return written
+
+
 def _walk(
-    sources: Sequence[Path], out: Path, skipped: list[Path] | None = None
+    sources: Sequence[Path], out: Path, skipped: list[str] | None = None
 ) -> tuple[list[Path], list[Path], set[Path]]:
     """(model-like files, .qc files, files that are only context) below `sources`, sorted; hidden
-    folders, OUT and an earlier batch's OUT below a source (added to `skipped`) left out. A source that
-    is a file brings the SMD and .qc files beside it as context: its animations, not models of the
-    batch."""
+    folders, OUT, an earlier batch's OUT below a source and the files of a LOD set (lods.json) left
+    out, each with a note in `skipped`. A source that is a file brings the SMD and .qc files beside it
+    as context: its animations, not models of the batch."""
     extensions = {".obj", ".smd", ".qc"} | ({".glb", ".gltf"} if gltf_available() else set())
     files: set[Path] = set()
     context: set[Path] = set()
@@ -347,8 +366,14 @@ def _walk(
             if earlier:
                 dirs[:] = [d for d in dirs if d not in earlier]
                 if skipped is not None:
-                    skipped += [here / d for d in earlier]
-            files.update(here / n for n in names if Path(n).suffix.lower() in extensions)
+                    skipped += [
+                        f"{here / d}: an earlier batch's output (its manifest is there); its files are left out"
+                        for d in earlier
+                    ]
+            lods = _lod_set_files(here, names) if "lods.json" in names else set()
+            if lods and skipped is not None:
+                skipped.append(f"{here}: a LOD set (lods.json); its {len(lods)} files are left out")
+            files.update(here / n for n in names if Path(n).suffix.lower() in extensions and n not in lods)
     context -= files
     ordered = sorted(files | context)
     return (
@@ -384,11 +409,7 @@ def plan_batch(
     root = _common_root(srcs)
     plan = Plan(srcs, root, out_path, settings, [])
     facts_cache = _FactsCache(out_path / STATE_FOLDER / FACTS_FILE)
-    earlier: list[Path] = []
-    candidates, qcs, context = _walk(srcs, out_path, earlier)
-    plan.notes += [
-        f"{d}: an earlier batch's output (its manifest is there); its files are left out" for d in earlier
-    ]
+    candidates, qcs, context = _walk(srcs, out_path, plan.notes)
 
     references: list[Path] = []
     animations: dict[Path, list[str]] = {}
