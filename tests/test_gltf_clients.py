@@ -470,3 +470,24 @@ def test_gltfpack_reads_every_file(files, tmp_path):
         assert result.returncode == 0, result.stderr
         assert "Warning" not in result.stdout + result.stderr, result.stdout + result.stderr
         assert (tmp_path / "packed.glb").stat().st_size > 0
+
+
+@pytest.mark.parametrize("name", ["goblin", "dwarf", "creature"])
+def test_gltfpacks_quantized_skins_read_at_their_real_size(files, name, tmp_path):
+    """gltfpack's default output stores positions as 14-bit integers and folds their dequantization
+    into the inverse bind matrices. Read back, it lies on the file it was packed from, at rest and
+    posed (the reader once took the integers as the bind pose: a model 1,000 times too large)."""
+    from meshreducer.metrics import posed_distance, surface_distance
+
+    node = _node()
+    written = files[name]
+    packed = tmp_path / "quantized.glb"
+    _run(
+        [node, str(NODE_MODULES / "gltfpack" / "cli.js"), "-i", str(written.path), "-o", str(packed)],
+        "gltfpack",
+    )
+    model = meshreducer.load(packed)
+    assert "KHR_mesh_quantization" in _gltf_json(packed).get("extensionsRequired", [])
+    original = meshreducer.load(written.path)
+    assert surface_distance(original.mesh, model.mesh)["hausdorff_rel"] < 2e-4  # 14 bits: 3-5e-5 here
+    assert posed_distance(original, model, frames=8)["hausdorff_rel"] < 5e-4  # and 12-bit rotations

@@ -542,6 +542,32 @@ def test_an_armature_node_that_moves_the_joints_is_a_bone(tmp_path):
     np.testing.assert_array_equal(m.mesh.bone_ids, [[1, 0], [1, 2], [2, 0]])
 
 
+def test_a_skin_whose_matrices_fold_in_one_offset_stands_at_rest(tmp_path):
+    """gltfpack's quantized skins: integer positions, their dequantization (scale and offset) folded
+    into every inverse bind matrix. The model stands as the file draws at rest (real size, bones of
+    unit scale, as without the quantization), and poses as the spec says."""
+    real = np.array([[0.0, 0, 0], [0, 1, 0], [0, 2, 0]])
+    dequantize = trs(t=(-0.5, -0.25, 0.125), s=(2 / 16383,) * 3)
+    quantized = np.round((real - dequantize[:3, 3]) / dequantize[0, 0])
+    b = Builder()
+    b.json["extensionsUsed"] = b.json["extensionsRequired"] = ["KHR_mesh_quantization"]
+    _, knee, body = two_bone_rig(b, positions=quantized)
+    skin = b.json["skins"][0]
+    ibm = b.arrays[skin["inverseBindMatrices"]].reshape(-1, 4, 4).transpose(0, 2, 1) @ dequantize
+    skin["inverseBindMatrices"] = b.accessor(ibm.transpose(0, 2, 1).reshape(2, 16))
+    b.json["nodes"][body].update(translation=list(dequantize[:3, 3]), scale=[dequantize[0, 0]] * 3)
+    q = b.accessor(np.array([[0, 0, 0, 1.0], [math.sin(0.5), 0, 0, math.cos(0.5)]]))
+    animated(b, [(knee, "rotation", "LINEAR", np.array([0.0, 1.0]), b.arrays[q])])
+    m = read(b, tmp_path)
+    dequantized = quantized * dequantize[0, 0] + dequantize[:3, 3]  # within half a step of `real`
+    np.testing.assert_allclose(m.mesh.positions, dequantized, atol=1e-6)
+    np.testing.assert_allclose(m.skeleton.translations, [[0, 0, 0.5], [0, 1, 0]], atol=1e-6)
+    assert m.skeleton.scales is None
+    for time in (0.0, 0.4, 1.0):
+        posed, _ = anim.skin_model(m, 0, time=time)
+        np.testing.assert_allclose(posed, spec_positions(b, time), atol=1e-6)
+
+
 def test_joints_1_folded_into_the_four_largest_with_one_warning(tmp_path, caplog):
     b = Builder()
     p = np.array([[0.0, 0, 0], [0, 1, 0], [0, 2, 0]])

@@ -34,6 +34,9 @@ from ._gltfnodes import POLAR_CONVERGED, POLAR_REACH, POLAR_STEPS, SHEAR_TOLERAN
 
 UNIT_SCALE = 1e-9
 BIND_TOLERANCE = 1e-6
+# joints whose rest world times inverse bind matrix agree to this (of their size) share one offset:
+# float32 matrices agree to about 2e-6 (gltfpack 1.3's quantized goblin, its 35 joints)
+COMMON_TOLERANCE = 1e-5
 STATIC_ROOT = "static_root"  # the extra root bone's name (made unique against the node names)
 
 
@@ -87,7 +90,26 @@ def read_skin(doc: Document, index: int, nodes: Nodes) -> Skin:
                 doc.fail(
                     f"/accessors/{ibm_index}", f"inverse bind matrix {k} (joint {joints[k]}) is singular"
                 )
+            offset = _common_offset(nodes.world[joints_arr] @ ibm[: len(joints)])
+            if offset is not None:
+                return Skin(joints_arr, offset @ bind, np.broadcast_to(offset, bind.shape).copy())
     return Skin(joints_arr, bind)
+
+
+def _common_offset(rest_times_ibm: np.ndarray) -> np.ndarray | None:
+    """K where every joint's rest world times its inverse bind matrix is one K other than the identity,
+    else None. The skin's vertices are then drawn at rest as K · p: gltfpack's quantized meshes fold
+    their dequantization into the matrices (integer positions in 0..16383, K their scale and offset),
+    and a mesh bound away from its skeleton's rest does the same. K goes into the vertices and the bind
+    pose is the rest pose, so the model stands as three.js draws it at rest, at its real size, with
+    bones of unit scale (an SMD has no scale); the posed vertices are unchanged."""
+    k0 = rest_times_ibm[0]
+    size = max(float(np.abs(rest_times_ibm).max()), 1.0)
+    if np.abs(rest_times_ibm - k0).max() > COMMON_TOLERANCE * size:
+        return None  # a rest pose that is not the bind pose: the bind pose is the model's reference
+    if np.abs(k0 - np.eye(4)).max() <= COMMON_TOLERANCE * size:
+        return None  # bound at rest, the usual case: the matrices as they are, exactly
+    return k0
 
 
 def build_rig(doc: Document, nodes: Nodes, animated: np.ndarray, skinned_nodes: list[int]) -> Rig | None:
@@ -178,10 +200,11 @@ def build_rig(doc: Document, nodes: Nodes, animated: np.ndarray, skinned_nodes: 
 def _merge_binds(doc: Document, s: int, skin: Skin, joint_bind: dict[int, np.ndarray]) -> None:
     """Record the bind world of each joint of `skin`; a joint an earlier skin bound differently keeps
     that bind, and `skin.correction` re-binds this skin's vertices to it."""
-    correction = None
+    correction = skin.correction  # a common offset already (`_common_offset`), or None
     if not joint_bind:  # the first skin (often the only one): nothing to compare with
         joint_bind.update(zip(skin.joints.tolist(), skin.bind_world, strict=True))
         return
+    offset = correction
     for k, j in enumerate(skin.joints.tolist()):  # per joint
         first = joint_bind.get(j)
         if first is None:
@@ -192,6 +215,8 @@ def _merge_binds(doc: Document, s: int, skin: Skin, joint_bind: dict[int, np.nda
             if correction is None:
                 correction = np.broadcast_to(np.eye(4), (len(skin.joints), 4, 4)).copy()
             correction[k] = first @ np.linalg.inv(skin.bind_world[k])
+            if offset is not None:
+                correction[k] = correction[k] @ offset[k]
             doc.warn_once(
                 "rebind",
                 "/skins/%d binds joint node %d differently from an earlier skin; its vertices are"
