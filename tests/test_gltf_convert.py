@@ -212,3 +212,22 @@ def test_an_animation_named_like_a_lod_file_gets_another_name(tmp_path):
     where = set_files(LodSet([], "source", 1.0, "vertex", glb, ["lod1"]), tmp_path / "set", model)
     assert where.animations == {0: tmp_path / "set" / "lizard_lod1_animation.smd"}
     assert where.animations[0] in where.possible
+
+
+def test_compare_of_an_animated_glb_with_a_static_model_is_in_the_bind_pose(tmp_path):
+    """A glb's own animations against an OBJ (no skin): compared in the bind pose, which both have,
+    and said so (it was an error that asked to leave out an --anim nobody gave). With --anim the
+    user asks for poses, and B cannot take them: an error."""
+    from meshreducer import sample
+
+    paths = sample.write(tmp_path)
+    glb, obj = tmp_path / "lizard.glb", tmp_path / "lizard.obj"
+    meshreducer.save(sample.load(), glb)
+    code, _, err = run("convert", glb, obj)
+    assert code == 0, err
+    code, out, err = run("compare", glb, obj)
+    assert code == 0, err
+    assert "in the bind pose: B has no skin to play A's animations" in out
+    assert float(out.split("Hausdorff:")[1].split()[0]) < 1e-5
+    code, out, err = run("compare", glb, obj, "--anim", paths["animation"])
+    assert code == 2 and "has no skin to pose with the --anim animations" in err

@@ -381,8 +381,16 @@ def compare(
     )
     mb = turned
     posed = bool(ma.animations)
+    bind_note = None
     if posed and (mb.skeleton is None or mb.mesh.bone_ids is None):
-        raise MeshFormatError("has no skin to pose with the animations; compare it without --anim", b)
+        if animations:
+            raise MeshFormatError(
+                "has no skin to pose with the --anim animations; compare it without --anim", b
+            )
+        # A's own animations (a glTF's) against a static B (an OBJ, a glb without its skin): the
+        # bind pose is what the two share
+        posed = False
+        bind_note = "in the bind pose: B has no skin to play A's animations"
     if posed:
         bar = Progress(as_json)
         try:
@@ -408,8 +416,7 @@ def compare(
         f"B: {b} ({mb.mesh.triangle_count:,} triangles)",
         f"diagonal of A: {d['diagonal']:.6g}",
     ]
-    if turn_note:
-        lines.append(turn_note)
+    lines += [note for note in (turn_note, bind_note) if note]
     if posed:
         worst = max(d["frames"], key=lambda r: r["hausdorff"])
         names = sorted({r["animation"] for r in d["frames"]})
