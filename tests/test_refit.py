@@ -33,6 +33,27 @@ def test_the_refit_brings_a_character_closer_to_its_input(ratio):
     assert h_fit <= 1.02 * h_plain
 
 
+def test_rounds_go_on_until_the_vertices_settle(corpus, monkeypatch):
+    """The fit ties and solves again until a round moves the vertices STOP as far as the first: the
+    bunny settles in two or three; the goblin at 10% does not, and its later rounds bring it closer
+    (measured here 2026-12-18, 50,000 samples: RMS 0.905% with the two rounds the fit had before,
+    0.835% with eight)."""
+    import meshreducer
+    from meshreducer.simplify import refit
+
+    bunny = meshreducer.load(corpus / "bunny" / "bunny.obj").mesh
+    for ratio in (0.5, 0.25):
+        _, info = quadric.simplify_mesh(bunny, int(bunny.triangle_count * ratio))
+        assert 1 <= info["refit_rounds"] <= 3
+    goblin = meshreducer.load(corpus / "source-goblin" / "Goblin_Reference.smd").mesh
+    _, info, h, rms = _errors(goblin, "optimal", 0.1)
+    assert info["refit_rounds"] == refit.ROUNDS
+    monkeypatch.setattr(refit, "ROUNDS", 2)
+    _, info, h_two, rms_two = _errors(goblin, "optimal", 0.1)
+    assert info["refit_rounds"] == 2
+    assert rms <= 0.95 * rms_two and h <= 1.02 * h_two
+
+
 @pytest.mark.parametrize("model", ["kitbash_boxes", "chair"])
 def test_what_the_collapses_left_exact_stays_exact(model):
     # boxes and a double-sided chair reduce without error; a fit that tied samples to the wrong

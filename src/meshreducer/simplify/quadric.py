@@ -190,6 +190,7 @@ class _Work:
     passes: int = 0
     rejected: dict = field(default_factory=lambda: dict.fromkeys(("flip", "link", "rule", "error"), 0))
     relaxed: list = field(default_factory=list)  # (level, triangles) per relaxation
+    refit_rounds: int = 0  # the rounds the final fit took (refit.refit_positions)
     dropped: int = 0  # separate parts dropped whole (allow_drop_parts)
 
 
@@ -677,6 +678,7 @@ def _run_engine(mesh: Mesh, target: int, max_error_abs: float | None, progress, 
         "sheet_vertices_split": split,
         "two_sided_pairs": 0 if back_of is None else int(np.count_nonzero(back_of >= 0)),
         "parts_dropped": work.dropped,
+        "refit_rounds": work.refit_rounds,
     }
     if progress:
         progress(1.0)
@@ -824,7 +826,9 @@ def _refit(work: _Work, pos_in: np.ndarray, tri_in: np.ndarray, alive_in: np.nda
     fixed = (kind == LOCKED) | ((flags & (KEEP_POSITION | ON_BORDER)) != 0)
     if sheet_copies is not None:
         fixed |= sheet_copies
-    refit_positions(pos, pos_in, tri_in, alive_in, tri_pos, tri_alive, ref, fixed, work.quadrics[0], FLIP_COS)
+    work.refit_rounds = refit_positions(
+        pos, pos_in, tri_in, alive_in, tri_pos, tri_alive, ref, fixed, work.quadrics[0], FLIP_COS
+    )
 
 
 def _acc_size(link_ids: np.ndarray) -> int:

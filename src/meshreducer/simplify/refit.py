@@ -15,7 +15,8 @@ to, and nothing moves it back. The refit looks at the result as a whole:
   area-weighted squared distance from the samples to the simplified surface plus a pull, weighted by
   each vertex's area a_v, towards where the collapses left it (x0): per axis a sparse symmetric
   system, gathered per triangle and solved by a few conjugate-gradient steps;
-- a second round ties the samples again to the moved surface and solves again.
+- further rounds tie the samples again to the moved surface and solve again, until one moves the
+  vertices little (`ROUNDS`, `STOP`).
 
 Guards (a vertex that fails one goes back to x0, and so do the vertices of every triangle that then
 fails the flip test): vertices the collapses may not move (locked ones, placement="vertex") and the
@@ -43,7 +44,15 @@ from .topology import fill_corner_lists
 # than no refit everywhere but gave back a third of the goblin's gain at 10%; 0.3 kept the bunny within
 # 3% of its Hausdorff and cut every RMS (bunny 4-11%, goblin 12-36%, dwarf 20-44%)
 PULL = 0.3
-ROUNDS = 2  # tie the samples, solve; again on the moved surface
+# rounds (tie the samples, solve, guard) until one moves the vertices less than STOP times the first
+# did (root mean square), at most ROUNDS. Measured (bench/lod.py's posed error, worst of 32 frames, and
+# metrics.surface_distance on the bunny, 2026-12-18): a smooth mesh settles in 2-3 rounds (the bunny at
+# 50% and 25%: round 3 moves 3% as far as round 1, and 8 rounds change nothing), a game character at
+# 10% does not settle (rounds keep moving 20-60% as far: samples change triangle), and every round up
+# to 8 still cut its posed RMS: the goblin's 1.02% (2 rounds) to 0.95% (4) and 0.91% (8); the dwarf's
+# bind-only 1.48% to 1.41%; at 25% and 50% 0.5-2%
+ROUNDS = 8
+STOP = 0.05
 CG_STEPS = 8  # conjugate-gradient steps per round
 # samples: SAMPLES in all, or SAMPLES_PER_VERTEX per kept vertex where that is more, the input's vertices
 # first (evenly spaced, where there are more), then its centroids: a small model is fitted to all of its
@@ -73,17 +82,17 @@ def refit_positions(
     fixed: np.ndarray,
     q: np.ndarray,
     flip_cos: float,
-) -> None:
+) -> int:
     """Move the kept vertices of `pos` (n, 3, unit extent; changed in place) as the module docstring says.
 
     pos_in, tri_in (3T,), alive_in (T,): the input surface (position vertices, corners, live triangles)
     before the collapses; tri_pos, tri_alive: the simplified triangles (the same triangle numbers); ref
     (T, 3): each triangle's input normal; fixed (n,) bool: vertices that keep their position; q: the
-    vertices' quadrics (their error is the guard's measure)."""
+    vertices' quadrics (their error is the guard's measure). Returns the number of rounds taken."""
     n = len(pos)
     live_ids = np.flatnonzero(tri_alive > 0)
     if len(live_ids) == 0 or n == 0:
-        return
+        return 0
     # the simplified triangles alone, numbered 0..L-1 (the kernels' arrays are then that short)
     tris = np.ascontiguousarray(tri_pos.reshape(-1, 3)[live_ids].reshape(-1), dtype=np.int64)
     ref = np.ascontiguousarray(ref[live_ids])
@@ -104,7 +113,7 @@ def refit_positions(
         pos_in, corners_in, used, np.int64(vertex_step), np.int64(centroid_step)
     )
     if len(points) == 0:
-        return
+        return 0
     first, neighbours = _vertex_graph(corners_in, n)
     nearest_kept = _nearest_kept(first, neighbours, kept)
     vfirst, vcount, corners = _fans(tris, n)
@@ -119,11 +128,20 @@ def refit_positions(
     bary = np.zeros((len(points), 3))
     unknowns = _unknowns(x0, np.flatnonzero(kept), free, area * PULL)
     samples = (points, normals, weights, start)
-    for _ in range(ROUNDS):
+    first = 0.0
+    rounds = 0
+    while rounds < ROUNDS:
+        rounds += 1
+        before = pos[kept].copy()
         surface = (tris, _triangles(pos, tris), vfirst, vcount, corners)
         _tie(samples, nearest_kept, surface, ties, bary)
         _solve(pos, unknowns, samples, ties, bary, tris, CG_STEPS)
         _guard(pos, x0, tris, ref, flip_cos, reach, q)
+        moved = float(np.sqrt(np.mean(np.sum((pos[kept] - before) ** 2, axis=1))))
+        first = first or moved
+        if moved <= STOP * first:
+            break
+    return rounds
 
 
 @kernel
