@@ -855,6 +855,12 @@ def test_a_glbs_animation_goes_beside_its_smd_lods(tmp_path: Path, lod_set: bool
     assert [o["path"] for o in record["outputs"] if o["format"] == "smd-animation"] == [walk.name]
     lod = load(out / "lizard_lod1.smd", animations=[walk])
     assert lod.animations[0].frame_count == 41 and len(lod.skeleton) == len(sample.load().skeleton)
+    if lod_set:  # the QC plays it at the glb's rate
+        fps = sample.load().animations[0].fps
+        assert (
+            f'$sequence "{sample.ANIMATION}" "{walk.name}" fps "{fps:g}"'
+            in (out / "lizard_lod.qc").read_text()
+        )
     again = b.run_batch(b.plan_batch([src], out, settings), jobs=1)
     assert [(o.status, o.reason) for o in again.outcomes] == [("skipped", "unchanged")]
     settings = b.Settings(formats=("glb",)) if lod_set else _settings(formats=("glb",))

@@ -191,6 +191,13 @@ def test_reduce_and_lod_of_a_glb_to_smd_write_its_animation_beside(tmp_path):
     for level in (0, 1, 2):
         lod = meshreducer.load(tmp_path / "set" / f"lizard_lod{level}.smd", animations=[anim])
         assert lod.animations[0].frame_count == 41
+    # and the QC plays it at the glb's rate (studiomdl's default is 30 fps), as srctools reads it
+    tokenizer = pytest.importorskip("srctools.tokenizer")
+    qc = (tmp_path / "set" / "lizard_lod.qc").read_text()
+    words = [v for t, v in tokenizer.Tokenizer(qc, string_bracket=False) if t is tokenizer.Token.STRING]
+    fps = sample.load().animations[0].fps
+    at = words.index("$sequence")
+    assert words[at : at + 5] == ["$sequence", sample.ANIMATION, anim.name, "fps", f"{fps:g}"]
     code, out, err = run("lod", glb, "-o", tmp_path / "glbs", "--format", "glb", "--levels", "2")
     assert code == 0, err  # a glTF set holds the animation in every file: none beside
     assert sorted(p.name for p in (tmp_path / "glbs").iterdir()) == [

@@ -296,12 +296,14 @@ def _make(task: Task, record: dict) -> None:
         files = [target_path] + ([target_path.with_suffix(beside)] if beside else [])
         outputs.append(_output(out, name, level, fmt, files))
         _delay_hook()
-    outputs += _animation_outputs(model, out, [p for (fmt, _), p in written.items() if fmt == "smd"],
-                                  {o[2] for o in task.outputs}, settings)  # fmt: skip
+    animations = _animation_outputs(model, out, [p for (fmt, _), p in written.items() if fmt == "smd"],
+                                    {o[2] for o in task.outputs}, settings)  # fmt: skip
+    outputs += [o for _, o in animations]
     if chain is not None and task.qc is not None and targets.get("smd") == "source" and len(chain) > 1:
         qc = out / task.qc
         _remove_temporaries(qc)
-        _write_qc(chain, {level: p for (fmt, level), p in written.items() if fmt == "smd"}, path, qc)
+        smds = {level: p for (fmt, level), p in written.items() if fmt == "smd"}
+        _write_qc(chain, smds, path, qc, [(a, out / o["path"]) for a, o in animations])
         outputs.append(_output(out, task.qc, None, "qc", [qc]))
     record["outputs"] = outputs
     record["textures"] = sorted(textures.values(), key=lambda t: t["path"])
@@ -312,10 +314,10 @@ def _make(task: Task, record: dict) -> None:
 
 def _animation_outputs(
     model, out: Path, smds: list[Path], planned: set[str], settings: Settings
-) -> list[dict]:
+) -> list[tuple[Any, dict]]:
     """The animations the model's own file holds (a glTF's), each written as an animation SMD beside
     its SMD LODs (STEM_<animation>.smd, `io.animation_smd_path`): an SMD reference holds none. A name
-    the plan gives another output is not written over (warned)."""
+    the plan gives another output is not written over (warned). Returns (animation, output) pairs."""
     from .io import animation_smd_path, own_animations, save
 
     own = own_animations(model) if smds else []
@@ -333,7 +335,7 @@ def _animation_outputs(
         taken.add(name)
         _remove_temporaries(path)
         save(model, path, flavor=_flavor(settings, model), animation=a)
-        outputs.append(_output(out, name, None, ANIMATION, [path]))
+        outputs.append((a, _output(out, name, None, ANIMATION, [path])))
     return outputs
 
 
@@ -412,13 +414,14 @@ def _chain_figures(lod) -> dict:
     return figures
 
 
-def _write_qc(chain: list, files: dict[int, Path], source: Path, path: Path) -> None:
+def _write_qc(chain: list, files: dict[int, Path], source: Path, path: Path, animations=()) -> None:
     """The set's QC fragment, as `lod.write_set` writes it: `$lod` blocks replacing the reference (LOD0's
-    file when the set holds one, else the model's) and `$shadowlod` with the coarsest level."""
+    file when the set holds one, else the model's), `$shadowlod` with the coarsest level, and a
+    `$sequence` per (animation, animation SMD) written with the set."""
     from .lod import chain_qc
 
     with atomic_write(path, "w", encoding="utf-8") as f:
-        f.write(chain_qc(chain, files, files[0].name if 0 in files else source.name))
+        f.write(chain_qc(chain, files, files[0].name if 0 in files else source.name, animations))
 
 
 def _finite_or_none(x) -> float | None:

@@ -29,7 +29,7 @@ from pathlib import Path
 
 from ._atomic import atomic_write
 from .errors import Cancelled, SimplifyError
-from .model import Model
+from .model import Animation, Model
 
 log = logging.getLogger(__name__)
 
@@ -234,22 +234,40 @@ def lod_chain(
     return chain
 
 
-def qc_fragment(reference: str, files: Sequence[tuple[float, str]], shadow: str | None = None) -> str:
+def qc_fragment(
+    reference: str,
+    files: Sequence[tuple[float, str]],
+    shadow: str | None = None,
+    sequences: Sequence[tuple[str, str, float]] = (),
+) -> str:
     """A Source QC fragment: one `$lod` block per (threshold, LOD file), each replacing the reference
-    mesh, and `$shadowlod` with `shadow` (usually the coarsest). Numbers and names are quoted."""
+    mesh, and `$shadowlod` with `shadow` (usually the coarsest); then a `$sequence` per (name, animation
+    SMD, fps) written with the set. Numbers and names are quoted."""
     lines = []
     for threshold, name in files:
         lines += [f'$lod "{threshold:.6g}"', "{", f'    replacemodel "{reference}" "{name}"', "}"]
     if shadow is not None:
         lines += ["$shadowlod", "{", f'    replacemodel "{reference}" "{shadow}"', "}"]
+    if sequences:
+        # an SMD holds no frame rate and studiomdl plays one at 30 fps unless told: a glTF's 24 fps
+        # walk would run 1.25x too fast
+        lines.append("// the animations the model's file holds, written beside the LODs")
+        lines += [f'$sequence "{name}" "{file}" fps "{fps:.6g}"' for name, file, fps in sequences]
     return "\n".join(lines) + "\n"
 
 
-def chain_qc(chain: Sequence[Lod], files: Mapping[int, Path], reference: str) -> str:
+def chain_qc(
+    chain: Sequence[Lod],
+    files: Mapping[int, Path],
+    reference: str,
+    animations: Sequence[tuple[Animation, Path]] = (),
+) -> str:
     """The QC fragment of a chain whose levels were written to `files` (level -> path): a `$lod` block
-    per level below LOD0, replacing `reference`, and `$shadowlod` with the coarsest level."""
+    per level below LOD0, replacing `reference`, `$shadowlod` with the coarsest level, and a
+    `$sequence` per (animation, animation SMD) written with it."""
     blocks = [(lod.threshold, files[lod.level].name) for lod in chain[1:]]
-    return qc_fragment(reference, blocks, shadow=files[chain[-1].level].name)
+    sequences = [(a.name, p.name, a.fps) for a, p in animations]
+    return qc_fragment(reference, blocks, shadow=files[chain[-1].level].name, sequences=sequences)
 
 
 # ---------------------------------------------------------------- saving a set
@@ -420,7 +438,8 @@ def write_set(lods: LodSet, where: SetFiles) -> list[Path]:
     written.append(where.json)
     if where.qc is not None and len(lods.chain) > 1:
         with atomic_write(where.qc, "w", encoding="utf-8") as f:
-            f.write(chain_qc(lods.chain, where.files, Path(where.reference).name))
+            animations = [(reference.animations[i], p) for i, p in where.animations.items()]
+            f.write(chain_qc(lods.chain, where.files, Path(where.reference).name, animations))
         written.append(where.qc)
     log.info("LOD set written to %s: %s", out, ", ".join(p.name for p in written))
     return written
