@@ -316,26 +316,21 @@ def _animation_outputs(
     model, out: Path, smds: list[Path], planned: set[str], settings: Settings
 ) -> list[tuple[Any, dict]]:
     """The animations the model's own file holds (a glTF's), each written as an animation SMD beside
-    its SMD LODs (STEM_<animation>.smd, `io.animation_smd_path`): an SMD reference holds none. A name
-    the plan gives another output is not written over (warned). Returns (animation, output) pairs."""
-    from .io import animation_smd_path, own_animations, save
+    its SMD LODs (STEM_<animation>.smd, `io.animation_smd_paths`, never a name the plan gives another
+    output): an SMD reference holds none. Returns (animation, output) pairs."""
+    from .io import animation_smd_paths, own_animations, save
 
     own = own_animations(model) if smds else []
     if not own:
         return []
     first = smds[0]
     reference = first.with_name(re.sub(r"_lod\d+$", "", first.stem) + ".smd")
-    outputs, taken = [], set(planned)
-    for a in own:
-        path = animation_smd_path(reference, a.name)
-        name = relative(path, out)
-        if name in taken:
-            log.warning("%s: animation %r not written, the name is another output's", path, a.name)
-            continue
-        taken.add(name)
+    beside = [Path(p).name for p in planned if Path(p).parent == Path(relative(first.parent, out))]
+    outputs = []
+    for a, path in zip(own, animation_smd_paths(reference, [a.name for a in own], beside), strict=True):
         _remove_temporaries(path)
         save(model, path, flavor=_flavor(settings, model), animation=a)
-        outputs.append((a, _output(out, name, None, ANIMATION, [path])))
+        outputs.append((a, _output(out, relative(path, out), None, ANIMATION, [path])))
     return outputs
 
 

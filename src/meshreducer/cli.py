@@ -193,12 +193,13 @@ def convert(
 
 def _embedded_animation_files(model: Model, dst: str) -> list[tuple[Animation, Path]]:
     """(animation, the animation SMD it goes to) for the animations IN itself holds (glTF), when OUT
-    is an SMD: an SMD reference holds none (`io.animation_smd_path`). --anim files exist already."""
-    from .io import animation_smd_path, own_animations
+    is an SMD: an SMD reference holds none (`io.animation_smd_paths`). --anim files exist already."""
+    from .io import animation_smd_paths, own_animations
 
     if Path(dst).suffix.lower() != ".smd":
         return []
-    return [(a, animation_smd_path(dst, a.name)) for a in own_animations(model)]
+    own = own_animations(model)
+    return list(zip(own, animation_smd_paths(dst, [a.name for a in own], [Path(dst).name]), strict=True))
 
 
 def _save_with_animations(model: Model, dst: str, smd_flavor: str | None, quiet: bool = False) -> None:

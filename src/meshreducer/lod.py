@@ -370,19 +370,14 @@ def set_files(lods: LodSet, folder: str | os.PathLike[str], model: Model | None 
     if model is None and lods.chain:
         model = getattr(lods.chain[0], "model", None)  # batch plans with levels only
     if suffix == ".smd" and model is not None:
-        from .io import animation_smd_path, own_animations
+        from .io import animation_smd_paths, own_animations
 
-        own = {id(a) for a in own_animations(model)}
-        taken = {p.name.lower() for p in possible}
-        for i, a in enumerate(model.animations):
-            if id(a) not in own:
-                continue  # an animation SMD given with the model: it exists already
-            path = animation_smd_path(out / f"{stem}.smd", a.name)
-            while path.name.lower() in taken:  # an animation named "lod1", or two of one name
-                path = path.with_name(f"{path.stem}_animation.smd")
-            taken.add(path.name.lower())
-            animations[i] = path
-            possible.append(path)
+        own = {id(a) for a in own_animations(model)}  # not an animation SMD given with the model
+        places = [i for i, a in enumerate(model.animations) if id(a) in own]
+        names = [model.animations[i].name for i in places]
+        paths = animation_smd_paths(out / f"{stem}.smd", names, [p.name for p in possible])
+        animations = dict(zip(places, paths, strict=True))
+        possible += paths
     return SetFiles(out, files, reference, out / "lods.json", qc, possible, animations)
 
 

@@ -110,10 +110,22 @@ def own_animations(model: Model) -> list[Animation]:
     return own
 
 
-def animation_smd_path(out: str | PathLike[str], name: str) -> Path:
-    """Where an animation named `name` goes beside the SMD reference `out`: OUT_<name>.smd (the name
-    cut to letters, digits, '.', '-' and '_'). An SMD reference holds no animation, so the animations a
-    glTF holds are written so when it becomes SMDs (convert, reduce, lod, batch)."""
+def animation_smd_paths(
+    out: str | PathLike[str], names: Iterable[str], taken: Iterable[str] = ()
+) -> list[Path]:
+    """Where animations named `names` go beside the SMD reference `out`: OUT_<name>.smd each (the name
+    cut to letters, digits, '.', '-' and '_'), with "_animation" added until the file's name is none
+    of `taken` (names of other files, compared ignoring case) nor an earlier one's (two animations of
+    one name, or one named "lod1"). An SMD reference holds no animation, so the animations a glTF holds
+    are written so when it becomes SMDs (convert, reduce, lod, batch)."""
     o = Path(out)
-    stem = re.sub(r"[^\w.-]+", "_", name).strip("_") or "animation"
-    return o.with_name(f"{o.stem}_{stem}.smd")
+    used = {t.lower() for t in taken}
+    paths = []
+    for name in names:
+        stem = re.sub(r"[^\w.-]+", "_", name).strip("_") or "animation"
+        path = o.with_name(f"{o.stem}_{stem}.smd")
+        while path.name.lower() in used:
+            path = path.with_name(f"{path.stem}_animation.smd")
+        used.add(path.name.lower())
+        paths.append(path)
+    return paths
