@@ -50,7 +50,10 @@ PULL = 0.3
 # 50% and 25%: round 3 moves 3% as far as round 1, and 8 rounds change nothing), a game character at
 # 10% does not settle (rounds keep moving 20-60% as far: samples change triangle), and every round up
 # to 8 still cut its posed RMS: the goblin's 1.02% (2 rounds) to 0.95% (4) and 0.91% (8); the dwarf's
-# bind-only 1.48% to 1.41%; at 25% and 50% 0.5-2%
+# bind-only 1.48% to 1.41%; at 25% and 50% 0.5-2%. Stopping instead where the solve's own sum fell by
+# under 1% a round (4 rounds at 10%, 2 at 50%) gave a higher posed RMS in every corpus cell where the
+# two differed (goblin 10%: 0.95% against 0.91%, dwarf 10%: 1.62% against 1.59%) for less time (the
+# goblin at 50%: 14 ms against 21, in-process, best of 5)
 ROUNDS = 8
 STOP = 0.05
 CG_STEPS = 8  # conjugate-gradient steps per round
