@@ -708,6 +708,38 @@ def test_two_skins_binding_a_joint_differently_are_rebound(tmp_path, caplog):
         np.testing.assert_allclose(posed, spec_positions(b, time), atol=1e-9)
 
 
+def test_a_quantized_second_skin_is_rebound_to_the_first_skins_bind(tmp_path):
+    """The first skin binds the knee away from its rest pose; a second skin, quantized (its matrices
+    one offset from the rest pose), is dequantized and then re-bound to the first skin's knee: both
+    corrections at once, posing as the spec says."""
+    b = Builder()
+    b.json["extensionsUsed"] = b.json["extensionsRequired"] = ["KHR_mesh_quantization"]
+    hip, knee, _body = two_bone_rig(b)
+    b.json["nodes"][knee]["translation"] = [0, 1.5, 0]  # rest: the knee 0.5 above the first skin's bind
+    dequantize = trs(t=(0.25, -0.5, 0.0), s=(0.01,) * 3)
+    rest = np.stack([trs(t=(0, 0, 0.5)), trs(t=(0, 1.5, 0.5))])
+    ibm = np.linalg.inv(rest) @ dequantize
+    skin2 = b.add(
+        "skins",
+        {"joints": [hip, knee], "inverseBindMatrices": b.accessor(ibm.transpose(0, 2, 1).reshape(2, 16))},
+    )
+    p = np.array([[0.0, 1.5, 0], [0, 2.5, 0], [1, 2.5, 0]])  # at the rest knee
+    prim = b.primitive(
+        np.round((p - dequantize[:3, 3]) / 0.01),
+        JOINTS_0=b.accessor(np.array([[1, 0, 0, 0]] * 3), UBYTE),
+        WEIGHTS_0=b.accessor(np.array([[1.0, 0, 0, 0]] * 3)),
+    )
+    b.json["nodes"][-1]["children"].append(b.node(mesh=b.mesh(prim), skin=skin2))
+    q = b.accessor(np.array([[0, 0, 0, 1.0], [math.sin(0.5), 0, 0, math.cos(0.5)]]))
+    animated(b, [(knee, "rotation", "LINEAR", np.array([0.0, 1.0]), b.arrays[q])])
+    m = read(b, tmp_path)
+    # in the first skin's bind pose (knee at y = 1), 0.5 lower than at rest
+    np.testing.assert_allclose(m.mesh.positions[3:], [[0, 1, 0], [0, 2, 0], [1, 2, 0]], atol=1e-6)
+    for time in (0.0, 0.7):
+        posed, _ = anim.skin_model(m, 0, time=time)
+        np.testing.assert_allclose(posed, spec_positions(b, time), atol=1e-6)  # float32 matrices
+
+
 # --- animations --------------------------------------------------------------------------------------
 
 

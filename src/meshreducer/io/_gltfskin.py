@@ -4,7 +4,9 @@ The bones are the joints of every skin a shown mesh uses, the animated nodes tha
 mesh hangs under, and all their ancestors but those at the top that neither move nor are animated, in
 pre-order (parents first). The reference pose is the
 bind pose: a joint's world matrix is inverse(inverseBindMatrix) (the identity where the skin has no
-matrices), any other bone's is its parent's bind world times its rest local matrix. Local bind
+matrices), any other bone's is its parent's bind world times its rest local matrix. Where every joint
+of a skin is one offset K from its rest pose (rest world · inverseBindMatrix = K, as in gltfpack's
+quantized skins), the vertices take K and the bind pose is the rest pose (`_common_offset`). Local bind
 matrices (inverse(parent bind world) · bind world) are decomposed into translation, Euler rotation and
 scale (`Skeleton.scales`, None when every scale is 1 within `UNIT_SCALE`).
 
@@ -204,7 +206,7 @@ def _merge_binds(doc: Document, s: int, skin: Skin, joint_bind: dict[int, np.nda
     if not joint_bind:  # the first skin (often the only one): nothing to compare with
         joint_bind.update(zip(skin.joints.tolist(), skin.bind_world, strict=True))
         return
-    offset = correction
+    offset = None if correction is None else correction.copy()
     for k, j in enumerate(skin.joints.tolist()):  # per joint
         first = joint_bind.get(j)
         if first is None:
