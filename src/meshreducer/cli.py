@@ -188,7 +188,8 @@ def convert(
         return
     embedded = _embedded_animation_files(model, dst)
     refuse_overwriting(input_files(src, animations, model), [path for _, path in embedded], force)
-    _save_with_animations(model, dst, smd_flavor)
+    _save_with_animations(model, dst, smd_flavor, embedded)
+    _echo_animation_files(embedded)
 
 
 def _embedded_animation_files(model: Model, dst: str) -> list[tuple[Animation, Path]]:
@@ -202,18 +203,22 @@ def _embedded_animation_files(model: Model, dst: str) -> list[tuple[Animation, P
     return list(zip(own, animation_smd_paths(dst, [a.name for a in own], [Path(dst).name]), strict=True))
 
 
-def _save_with_animations(model: Model, dst: str, smd_flavor: str | None, quiet: bool = False) -> None:
-    """Save `model` to `dst`, and to an SMD its own animations beside it (`_embedded_animation_files`)."""
+def _save_with_animations(
+    model: Model, dst: str, smd_flavor: str | None, embedded: list[tuple[Animation, Path]]
+) -> None:
+    """Save `model` to `dst`, and its own animations to the SMDs beside it (`_embedded_animation_files`)."""
     save_model(model, dst, smd_flavor)
-    embedded = _embedded_animation_files(model, dst)
     if embedded:
         from .io import save
 
         flavor = flavor_for(model, smd_flavor)
         for a, path in embedded:
             save(model, path, flavor=flavor, animation=a)
-            if not quiet:
-                click.echo(f"{path}: animation {a.name!r}, {a.frame_count} frames at {a.fps:g} fps")
+
+
+def _echo_animation_files(embedded: list[tuple[Animation, Path]]) -> None:
+    for a, path in embedded:
+        click.echo(f"{path}: animation {a.name!r}, {a.frame_count} frames at {a.fps:g} fps")
 
 
 @main.command()
@@ -289,8 +294,9 @@ def reduce(
     if model.mesh.triangle_count == 0:
         bar.close()
         no_triangles(src, "reduce")
-    embedded = [path for _, path in _embedded_animation_files(model, dst)]
-    refuse_overwriting(input_files(src, animations, model), [*output_files(dst), *embedded], force)
+    embedded = _embedded_animation_files(model, dst)
+    beside = [path for _, path in embedded]
+    refuse_overwriting(input_files(src, animations, model), [*output_files(dst), *beside], force)
     reduced, facts = simplify_with_info(
         model,
         ratio=ratio,
@@ -305,7 +311,7 @@ def reduce(
     )
     bar(1.0)
     bar.stage("saving")
-    _save_with_animations(reduced, dst, smd_flavor, quiet=True)
+    _save_with_animations(reduced, dst, smd_flavor, embedded)
     bar.close()
     elapsed = time.perf_counter() - started
     if quiet:
@@ -326,8 +332,7 @@ def reduce(
         f"{Path(src).name}: {before:,} -> {after:,} triangles ({percent(after / before if before else 0)}), "
         f"{model.mesh.vertex_count:,} -> {reduced.mesh.vertex_count:,} vertices{error}, {elapsed:.2f} s -> {dst}"
     )
-    for a, path in _embedded_animation_files(reduced, dst):
-        click.echo(f"{path}: animation {a.name!r}, {a.frame_count} frames at {a.fps:g} fps")
+    _echo_animation_files(embedded)
 
 
 def _frames(value: str) -> str | int:

@@ -401,8 +401,9 @@ def write_set(lods: LodSet, where: SetFiles) -> list[Path]:
         mio.save(lods.chain[level].model, path, **({"flavor": flavor} if flavor else {}))
         written.append(path)
     reference = lods.chain[0].model
-    for i, path in where.animations.items():
-        mio.save(reference, path, flavor=flavor, animation=reference.animations[i])
+    animations = [(reference.animations[i], path) for i, path in where.animations.items()]
+    for animation, path in animations:
+        mio.save(reference, path, flavor=flavor, animation=animation)
         written.append(path)
     facts = {
         "source": str(lods.source) if lods.source is not None else "",
@@ -410,10 +411,7 @@ def write_set(lods: LodSet, where: SetFiles) -> list[Path]:
         "measured": "posed" if lods.animations else "bind pose",
         "frames_per_animation": lods.frames if lods.animations else 0,
         # the animation SMDs written beside an SMD set of a glTF (its own animations)
-        "animation_files": [
-            {"animation": reference.animations[i].name, "file": os.path.relpath(p, out)}
-            for i, p in where.animations.items()
-        ],
+        "animation_files": [{"animation": a.name, "file": os.path.relpath(p, out)} for a, p in animations],
         "pixels": lods.pixels,
         "placement": lods.placement,
         "screen_height": SCREEN_HEIGHT,
@@ -433,7 +431,6 @@ def write_set(lods: LodSet, where: SetFiles) -> list[Path]:
     written.append(where.json)
     if where.qc is not None and len(lods.chain) > 1:
         with atomic_write(where.qc, "w", encoding="utf-8") as f:
-            animations = [(reference.animations[i], p) for i, p in where.animations.items()]
             f.write(chain_qc(lods.chain, where.files, Path(where.reference).name, animations))
         written.append(where.qc)
     log.info("LOD set written to %s: %s", out, ", ".join(p.name for p in written))

@@ -8,7 +8,6 @@ Warnings that repeat while one file is read or written are collapsed into one li
 from __future__ import annotations
 
 import logging
-import os
 import re
 from collections.abc import Callable, Iterable
 from os import PathLike
@@ -99,15 +98,8 @@ def own_animations(model: Model) -> list[Animation]:
     """The animations `model`'s own file holds (a glTF's), not the animation SMDs attached to it."""
     if model.source is None:
         return []
-    own = []
-    for a in model.animations:
-        try:
-            if a.source is not None and os.path.samefile(a.source, model.source):
-                own.append(a)
-        except OSError:  # a file gone since it was read: compared by name
-            if a.source is not None and Path(a.source).resolve() == Path(model.source).resolve():
-                own.append(a)
-    return own
+    file = Path(model.source).resolve()
+    return [a for a in model.animations if a.source is not None and Path(a.source).resolve() == file]
 
 
 def animation_smd_paths(

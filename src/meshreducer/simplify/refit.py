@@ -131,18 +131,18 @@ def refit_positions(
     bary = np.zeros((len(points), 3))
     unknowns = _unknowns(x0, np.flatnonzero(kept), free, area * PULL)
     samples = (points, normals, weights, start)
-    first = 0.0
+    first_move = 0.0
     rounds = 0
     while rounds < ROUNDS:
         rounds += 1
-        before = pos[kept].copy()
+        before = pos[kept]  # (a copy: a mask's rows)
         surface = (tris, _triangles(pos, tris), vfirst, vcount, corners)
         _tie(samples, nearest_kept, surface, ties, bary)
         _solve(pos, unknowns, samples, ties, bary, tris, CG_STEPS)
         _guard(pos, x0, tris, ref, flip_cos, reach, q)
         moved = float(np.sqrt(np.mean(np.sum((pos[kept] - before) ** 2, axis=1))))
-        first = first or moved
-        if moved <= STOP * first:
+        first_move = first_move or moved
+        if moved <= STOP * first_move:
             break
     return rounds
 
