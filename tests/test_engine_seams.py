@@ -6,6 +6,8 @@ moves like a manifold one, onto the pole too, its corners taking the wedge of on
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -15,6 +17,7 @@ from meshreducer.model import Material, Mesh, Model
 from meshreducer.simplify.api import simplify_with_info
 from meshreducer.simplify.topology import COMPLEX, MANIFOLD, SEAM, classify_vertices, fill_corner_lists
 from meshreducer.simplify.wedges import weld_mesh
+from test_simplify import quad_triangles
 
 
 def uv_sphere(rings: int = 16, segments: int = 24) -> Mesh:
@@ -112,3 +115,88 @@ def test_the_sample_creature_has_no_jump_between_25_and_15_percent():
         rms[ratio] = surface_distance(model.mesh, out.mesh, samples=50_000)["rms_rel"]
     # a third fewer triangles: the error of a smooth surface grows by about 1.8x; it was 8x (0.078% -> 0.63%)
     assert rms[0.15] < 3.0 * rms[0.25], rms
+
+
+# ---- where the seam rules block the target: a second run with seams free from the start
+
+
+def island_tube(sides: int, rings: int, around: int, along: int) -> Mesh:
+    """An open tube of radius 1 along z in [0, 4] whose uvs are cut into around x along islands (each
+    a patch of the grid with its own vertices), as an unwrap into many pieces leaves a limb: the seam
+    crossings hold it until the seams are relaxed."""
+    positions, uvs, tris = [], [], []
+    columns, rows = sides // around, rings // along
+    for i in range(around):
+        for j in range(along):
+            a = np.arange(i * columns, (i + 1) * columns + 1) * 2 * np.pi / sides
+            z = np.arange(j * rows, (j + 1) * rows + 1) * 4.0 / rings
+            aa, zz = np.meshgrid(a, z, indexing="ij")
+            base = sum(len(p) for p in positions)
+            positions.append(np.stack([np.cos(aa).ravel(), np.sin(aa).ravel(), zz.ravel()], 1))
+            u = (i + 0.05 + 0.9 * (aa.ravel() - a[0]) / (a[-1] - a[0])) / around
+            v = (j + 0.05 + 0.9 * (zz.ravel() - z[0]) / (z[-1] - z[0])) / along
+            uvs.append(np.stack([u, v], 1))
+            tris.append(quad_triangles(np.arange(aa.size).reshape(aa.shape) + base))
+    pos = np.concatenate(positions)
+    tris = np.concatenate(tris)
+    return Mesh(pos, pos * [1.0, 1.0, 0.0], np.concatenate(uvs), tris, np.zeros(len(tris), np.int32))
+
+
+@pytest.mark.parametrize(
+    "shape, ratio, free",
+    [((32, 64, 8, 16), 0.05, False), ((48, 96, 12, 24), 0.02, True)],
+    ids=["first-run-nearer", "seams-free-nearer"],
+)
+def test_where_the_seams_block_the_target_the_nearer_of_two_runs_is_kept(monkeypatch, shape, ratio, free):
+    from meshreducer.simplify import quadric
+
+    measured = []
+    real = quadric._rms_distances
+
+    def spy(mesh, results):
+        errors = real(mesh, results)
+        measured.append((results, errors))
+        return errors
+
+    monkeypatch.setattr(quadric, "_rms_distances", spy)
+    mesh = island_tube(*shape)
+    out, info = simplify_with_info(Model(mesh, [Material("m")]), ratio=ratio)
+    assert info["reason"] == "target reached" and abs(out.mesh.triangle_count - info["target"]) <= 2
+    assert info["seams_relaxed_at"] is not None, "the seams did not block: no second run to test"
+    assert len(measured) == 1, "a second run is made only where the seams block the target"
+    (first, second), errors = measured[0]
+    assert info["seams_free_from_start"] is free and (errors[1] < errors[0]) is free
+    assert info["relaxed"][0] == ((2, mesh.triangle_count) if free else (1, info["seams_relaxed_at"]))
+    kept, other = (second, first) if free else (first, second)
+    assert np.array_equal(out.mesh.triangles, kept.triangles)
+    # the choice holds by an independent measurement too (ten times the samples, other draws)
+    ours, theirs = (surface_distance(mesh, m, samples=200_000, seed=7)["rms"] for m in (kept, other))
+    assert ours < theirs, (ours, theirs)
+
+
+def test_progress_rises_through_both_runs():
+    values: list[float] = []
+    _, info = simplify_with_info(
+        Model(island_tube(32, 64, 8, 16), [Material("m")]), ratio=0.05, progress=values.append
+    )
+    assert info["seams_relaxed_at"] is not None
+    assert values[0] == 0.0 and values[-1] == 1.0
+    assert all(b >= a for a, b in itertools.pairwise(values))
+    assert len(values) < 400
+
+
+@pytest.mark.corpus
+def test_the_dwarf_at_ten_percent_is_made_with_its_seams_free_from_the_start(corpus):
+    import meshreducer
+
+    model = meshreducer.load(corpus / "goldsrc-dwarf" / "ref.SMD")
+    out, info = simplify_with_info(model, ratio=0.1, poses=None)
+    assert info["seams_free_from_start"] and info["seams_relaxed_at"] is not None
+    error = surface_distance(model.mesh, out.mesh)
+    # relaxing the seams only once they blocked (at 252 triangles) gave 10.94% / 1.289% of the diagonal;
+    # free from the start 5.37% / 0.741%
+    assert error["hausdorff_rel"] < 0.07 and error["rms_rel"] < 0.009, error
+    for material in np.unique(model.mesh.material_ids):  # every corner keeps a uv of its texture
+        uv = out.mesh.uvs[out.mesh.triangles[out.mesh.material_ids == material]].reshape(-1, 2)
+        ref = model.mesh.uvs[model.mesh.triangles[model.mesh.material_ids == material]].reshape(-1, 2)
+        assert np.all((uv >= ref.min(axis=0) - 1e-9) & (uv <= ref.max(axis=0) + 1e-9))

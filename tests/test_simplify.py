@@ -46,14 +46,18 @@ def _subdivide(faces, verts, cache):
     return new
 
 
+def quad_triangles(idx: np.ndarray) -> np.ndarray:
+    """The two triangles of each quad of a grid of vertex numbers (rows and columns of `idx`)."""
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    return np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+
+
 def grid(n: int, materials_split: bool = False) -> Mesh:
     """An n x n square grid in z = 0 (2 n^2 triangles), normals +z, uv = xy."""
     xs = np.linspace(0.0, 1.0, n + 1)
     x, y = np.meshgrid(xs, xs, indexing="ij")
     pos = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
-    idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
-    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
-    tris = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    tris = quad_triangles(np.arange((n + 1) ** 2).reshape(n + 1, n + 1))
     mats = np.zeros(len(tris), np.int32)
     if materials_split:
         centre_x = pos[tris].mean(axis=1)[:, 0]
@@ -82,14 +86,7 @@ def textured_cube(n: int) -> tuple[Mesh, np.ndarray]:
         positions.append(p)
         uvs.append(np.stack([(i + 0.05 + 0.9 * (a.ravel() + 0.5)) / 6.0, 0.05 + 0.9 * (b.ravel() + 0.5)], 1))
         normals.append(np.tile(normal, (len(p), 1)))
-        idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1) + base
-        q0, q1, q2, q3 = (
-            idx[:-1, :-1].ravel(),
-            idx[1:, :-1].ravel(),
-            idx[1:, 1:].ravel(),
-            idx[:-1, 1:].ravel(),
-        )
-        tris.append(np.concatenate([np.stack([q0, q1, q2], 1), np.stack([q0, q2, q3], 1)]))
+        tris.append(quad_triangles(np.arange((n + 1) ** 2).reshape(n + 1, n + 1) + base))
         face_normals.append(normal)
     mesh = Mesh(
         np.concatenate(positions),

@@ -71,8 +71,11 @@ def simplify_with_info(
     strategy ("passes" or "heap"), relax_seams and placement ("optimal", "quadric" or "vertex"); shortest-edge
     takes samples. Quadric also gives ``relaxed``:
     (level, triangles) for each time it loosened the seam rules to reach the target (1: seam ends and
-    crossings move; 2: vertices leave seams and cross uv islands; 3: material borders move too), and
-    ``source_triangles``: for each output triangle, the input triangle it descends from; and ``poses``:
+    crossings move; 2: vertices leave seams and cross uv islands; 3: material borders move too; the
+    triangles are the input's for a run whose seams were free from the start), ``seams_relaxed_at``
+    (the triangles left where the strict seam rules blocked the target, else None),
+    ``seams_free_from_start`` (where they blocked it, the engine ran again with seams free from the
+    start and kept that result, being nearer the input), and ``source_triangles``: for each output triangle, the input triangle it descends from; and ``poses``:
     the (animation name, frame) pairs it weighed.
     """
     if method not in _MODULES:

@@ -33,6 +33,8 @@ before it is done (collapse.try_collapse). Around that (issue 13):
   triangles of a separate part or of a material unless `allow_drop_parts`;
 - `max_error` is a bound on the Hausdorff distance measured afterwards: counts are searched
   (`bounded_by_measured_error`), since no per-collapse bound is one on the result;
+- where the seam rules block the target, a second run with seams free from the start, and the result
+  nearer the input is kept (`_run_engine`);
 - a run that stops above its target says whether the shortest-edge method gets further.
 
 Each vertex's corners are a slice of one array (vfirst, vcount); a collapse writes the merged list of its
@@ -81,6 +83,7 @@ from .candidates import (
 from .collapse import (
     COMPLEX_FREE,
     FLIP_COS,
+    FREE,
     FREE_MATERIALS,
     KEEP_POSITION,
     MATERIAL_BORDER,
@@ -172,7 +175,7 @@ class _Work:
     wanted: int  # triangles to remove
     triangles_in: int
     keep_parts: bool  # no collapse removes a part's or a material's last triangles; else parts may be dropped
-    progress: Callable[[float], None] | None
+    progress: _Progress | None
     cancel: threading.Event | None
     # the second thread's, when there is one: its pool, ranking span and scratch space
     pool: ThreadPoolExecutor | None
@@ -243,6 +246,8 @@ def simplify_mesh(
     keeps a uv of its own island; the seam's course changes); if that is not enough, any vertex may then
     leave its seam or cross uv islands (a corner takes the uv of the surviving corner of its own island, or
     keeps its own), and last cross material borders. info["seams_relaxed_at"] says when relaxing began.
+    Where the seams blocked the target, the engine also runs with every vertex free to leave its seam
+    from the first collapse, and keeps the result nearer the input (info["seams_free_from_start"]).
     `pose_matrices` (P, B, 4, 4), skinning matrices of animation poses for the mesh's bone links, make the
     cost the mean error over the bind pose and those poses (`pose_quadrics`).
     `placement`: "quadric" puts a collapse's vertex where its quadric is least; "optimal" does that and
@@ -566,15 +571,101 @@ def _with_back_sides(out: Mesh, source: np.ndarray, mesh: Mesh, back_of: np.ndar
     return result, np.concatenate([source, partner[two]])
 
 
+class _Progress:
+    """The caller's progress over the engine's run and, where the seams block that one, a second run:
+    from the block on, the rest of the first and the whole second share what is left, in proportion."""
+
+    def __init__(self, report: Callable[[float], None]) -> None:
+        self.report = report
+        self.start, self.lo, self.hi = 0.0, 0.0, 1.0  # a run's fraction `start` is shown as `lo`, 1 as `hi`
+
+    def __call__(self, fraction: float) -> None:
+        self.report(self.lo + (fraction - self.start) / (1.0 - self.start) * (self.hi - self.lo))
+
+    def blocked(self, fraction: float) -> None:
+        """The first run is blocked at `fraction`: its remaining 1 - fraction and a second run's 1."""
+        self.start = self.lo = fraction
+        self.hi = fraction + (1.0 - fraction) * (1.0 - fraction) / (2.0 - fraction)
+
+    def second(self) -> None:
+        self.start, self.lo, self.hi = 0.0, self.hi, 1.0
+
+
 def _run_engine(mesh: Mesh, target: int, max_error_abs: float | None, progress, options: dict):
+    """`_engine_run`; where the seam rules blocked the target, a second run with seams free from the
+    first collapse (FREE), and of the two the result nearer the target, then the one whose surface
+    lies nearer the input's (RMS distance, `_rms_distances`; info["seams_free_from_start"] says which).
+
+    The first run relaxes the seams only once they block, which leaves the last collapses to a mesh
+    whose seams were kept at any cost until then; on characters that cost most of the accuracy.
+    Measured (bind pose, metrics.surface_distance, 2026-12-18), Hausdorff / RMS in % of the diagonal,
+    first run against second: the GoldSrc dwarf at 10% 10.94 / 1.289 against 5.37 / 0.741 (the
+    texture's colour no worse: RMS 0.207 against 0.168, each sample of either surface against the
+    colour at the nearest point of the other, 20,000 samples each way),
+    at 5% 10.94 / 1.481 against 10.86 / 1.323; the Source goblin at 5% 9.36 / 2.086 against
+    6.29 / 1.594; a 33,696-triangle Blender rig of uv islands at 12.5% 1.98 / 0.368 against 0.21 /
+    0.011. The other way: the cottage (hard-surface, 393 parts) at 5%, 1.55 / 0.113 against 1.73 /
+    0.130, and a tube cut into 8 x 16 uv islands at 5%, 6.49 / 0.818 against 5.75 / 0.864. Hence
+    both runs and a measurement; where the seams never block there is one run, as before."""
+    tracker = _Progress(progress) if progress else None
+    if progress:
+        progress(0.0)
+    out, info = _engine_run(mesh, target, max_error_abs, tracker, options, STRICT)
+    info["seams_free_from_start"] = False
+    if info["relaxed"] and options["relax_seams"]:
+        if tracker is not None:
+            tracker.second()
+        free, free_info = _engine_run(mesh, target, max_error_abs, tracker, options, FREE)
+        errors = _rms_distances(mesh, (out, free))
+        log.info(
+            "the seams blocked the target at %d triangles; RMS distance %.3g relaxing them there, %.3g"
+            " with seams free from the start",
+            info["seams_relaxed_at"],
+            *errors,
+        )
+        # the nearer target first (a run stuck above it keeps more of the surface), then the nearer surface
+        over = [max(m.triangle_count - (target + 2), 0) for m in (out, free)]
+        if (over[1], errors[1]) < (over[0], errors[0]):
+            free_info["seams_relaxed_at"] = info["seams_relaxed_at"]
+            free_info["seconds"] += info["seconds"]
+            out, info = free, free_info
+            info["seams_free_from_start"] = True
+    if progress:
+        progress(1.0)
+    return out, info
+
+
+# area samples each way when the two runs are compared: two per input triangle, within these bounds. The
+# dwarf at 10% took 142 ms in all at 20,000 samples, 50 ms at its 3,792, and 16 ms before the second run
+# (bind pose, best of 7, 2026-12-18)
+COMPARE_SAMPLES = (2_000, 20_000)
+
+
+def _rms_distances(mesh: Mesh, results: tuple[Mesh, ...]) -> list[float]:
+    """Each result's RMS distance to `mesh` (the larger direction), all measured from the same samples
+    of `mesh`. In the bind pose also for a pose-aware run: over the bind pose and the 8 poses weighed,
+    the worst pose's RMS chose the same run in every case measured (the dwarf at 10% and 5%, the goblin
+    at 5% and 2%, the Blender rig at 12.5% and 5%; 2026-12-18), at 4.5x the cost."""
+    from ..metrics import _between, _Side
+
+    low, high = COMPARE_SAMPLES
+    samples = min(max(2 * mesh.triangle_count, low), high)
+    ref = _Side(mesh, samples, np.random.default_rng(0), False)
+    sides = [_Side(out, samples, np.random.default_rng(1), False) for out in results]
+    return [_between(ref, side, samples)["rms"] for side in sides]
+
+
+def _engine_run(
+    mesh: Mesh, target: int, max_error_abs: float | None, progress, options: dict, relax_from: int
+):
     """The engine on one mesh: weld, classify and fill the quadrics, collapse, compact. Where vertices
     turn out not to be manifold (which costs a mesh without such spots nothing more), back-to-back
     pairs become one two-sided triangle each (it counts as two; the other is set dead) and what is still
-    not manifold is split into sheets, and the setup is done again."""
+    not manifold is split into sheets, and the setup is done again. `relax_from`: the seam rules'
+    level at the start (STRICT: the seams relax only where they block the target). `progress`: a
+    `_Progress`, or None."""
     cancel = options["cancel"]
     started = time.perf_counter()
-    if progress:
-        progress(0.0)
     lap = _Laps(started)
 
     # weld: wedges (distinct corners per material) and position vertices
@@ -600,6 +691,7 @@ def _run_engine(mesh: Mesh, target: int, max_error_abs: float | None, progress, 
         "heap": options["heap"],
         "progress": progress,
         "cancel": cancel,
+        "relax_from": relax_from,
     }
     sides = np.ones(len(tri_source), dtype=np.int8)
     back_of = None  # per input triangle, the input triangle of its back (two-sided pairs), or None
@@ -680,8 +772,6 @@ def _run_engine(mesh: Mesh, target: int, max_error_abs: float | None, progress, 
         "parts_dropped": work.dropped,
         "refit_rounds": work.refit_rounds,
     }
-    if progress:
-        progress(1.0)
     return out, info
 
 
@@ -710,6 +800,7 @@ def _prepare(
     heap,
     progress,
     cancel,
+    relax_from,
 ):
     """Classify the vertices, fill the quadrics and allocate the work record; returns it and the names of
     the attribute channels. With a pool, the topology is found on the second thread meanwhile."""
@@ -757,6 +848,7 @@ def _prepare(
     st = np.zeros(len(State), dtype=np.int64)
     live_count = int(sides.sum(dtype=np.int64))
     st[State.LIVE] = live_count
+    st[State.RELAXED] = relax_from
     st[State.KEEP_PARTS] = int(bool(keep_parts))
     st[State.ADJ_END] = lists_end
     st[State.ADJ_LIMIT] = len(adjacency[2])
@@ -810,6 +902,8 @@ def _prepare(
         order=np.empty(capacity, dtype=np.int32),
         sort_tmp=(np.empty(capacity), np.empty(capacity, dtype=np.int32), np.empty(capacity, dtype=np.int32)),
     )
+    if relax_from != STRICT:
+        work.relaxed.append((relax_from, live_count))
     if pool is not None:
         work.side_mark = np.zeros(n, dtype=np.int64)
         work.side_counters = np.zeros(len(RankCount), dtype=np.int64)
@@ -1106,8 +1200,12 @@ def _report(work: _Work) -> None:
     if work.cancel is not None and work.cancel.is_set():
         raise Cancelled("simplification cancelled")
     if work.progress:
-        done = (work.triangles_in - work.st[State.LIVE]) / work.wanted
-        work.progress(min(max(done, 0.0), 1.0) * 0.999)
+        work.progress(_done(work))
+
+
+def _done(work: _Work) -> float:
+    done = (work.triangles_in - work.st[State.LIVE]) / work.wanted
+    return min(max(float(done), 0.0), 1.0) * 0.999
 
 
 _REJECTED = {"flip": State.REJ_FLIP, "link": State.REJ_LINK, "rule": State.REJ_RULE, "error": State.REJ_ERROR}
@@ -1131,6 +1229,8 @@ def _relax(work: _Work) -> bool:
     if not work.relax_seams:
         return False
     st = work.st
+    if st[State.RELAXED] == STRICT and work.progress is not None:
+        work.progress.blocked(_done(work))  # a second run follows (`_run_engine`)
     tri_pos, tri_alive = work.mesh[1], work.mesh[3]
     kind, flags, _ = work.vertices
     live = _live_vertices(tri_pos, tri_alive, len(kind))
