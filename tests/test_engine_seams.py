@@ -200,3 +200,18 @@ def test_the_dwarf_at_ten_percent_is_made_with_its_seams_free_from_the_start(cor
         uv = out.mesh.uvs[out.mesh.triangles[out.mesh.material_ids == material]].reshape(-1, 2)
         ref = model.mesh.uvs[model.mesh.triangles[model.mesh.material_ids == material]].reshape(-1, 2)
         assert np.all((uv >= ref.min(axis=0) - 1e-9) & (uv <= ref.max(axis=0) + 1e-9))
+
+
+@pytest.mark.corpus
+def test_the_goblin_near_where_its_seams_block_is_made_with_them_free(corpus):
+    import meshreducer
+
+    # 235 triangles: the seams would block at 123, and 235 is under NEAR_BLOCK triangles per seam end or
+    # crossing (38): the run with seams free is made too, and kept, being nearer
+    model = meshreducer.load(corpus / "source-goblin" / "Goblin_Reference.smd")
+    out, info = simplify_with_info(model, ratio=0.1, poses=None)
+    assert info["reason"] == "target reached" and info["seams_relaxed_at"] is None
+    assert info["seams_free_from_start"] and info["relaxed"] == [(2, model.mesh.triangle_count)]
+    error = surface_distance(model.mesh, out.mesh)
+    # the seams kept until then gave 5.93% / 0.841% of the diagonal; free, 4.61% / 0.761%
+    assert error["hausdorff_rel"] < 0.053 and error["rms_rel"] < 0.0080, error

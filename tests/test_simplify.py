@@ -552,12 +552,15 @@ def test_two_threads_give_one_answer_and_keep_the_guarantees(monkeypatch):
 
 
 @pytest.mark.corpus
-def test_seams_hold_while_the_target_can_be_reached_with_them(corpus):
+def test_seams_hold_while_the_target_is_far_from_where_they_block(corpus):
     import meshreducer
 
+    # 591 triangles: the goblin's seams block at 123, and 591 is above NEAR_BLOCK triangles for each of
+    # its 38 seam ends and crossings, so no second run is made
     model = meshreducer.load(corpus / "source-goblin" / "Goblin_Reference.smd")
-    kept, kept_info = simplify_with_info(model, ratio=0.1, relax_seams=False)
-    out, info = simplify_with_info(model, ratio=0.1)
+    kept, kept_info = simplify_with_info(model, ratio=0.25, relax_seams=False)
+    out, info = simplify_with_info(model, ratio=0.25)
+    assert not info["seams_free_from_start"]
     assert kept_info["reason"] == info["reason"] == "target reached"
     assert info["seams_relaxed_at"] is None and info["relaxed"] == []
     assert np.array_equal(out.mesh.triangles, kept.mesh.triangles)

@@ -74,8 +74,8 @@ def simplify_with_info(
     crossings move; 2: vertices leave seams and cross uv islands; 3: material borders move too; the
     triangles are the input's for a run whose seams were free from the start), ``seams_relaxed_at``
     (the triangles left where the strict seam rules blocked the target, else None),
-    ``seams_free_from_start`` (where they blocked it, the engine ran again with seams free from the
-    start and kept that result, being nearer the input), and ``source_triangles``: for each output triangle, the input triangle it descends from; and ``poses``:
+    ``seams_free_from_start`` (where they blocked it or nearly, the engine ran again with seams free
+    from the start and kept that result, being nearer the input), and ``source_triangles``: for each output triangle, the input triangle it descends from; and ``poses``:
     the (animation name, frame) pairs it weighed.
     """
     if method not in _MODULES:

@@ -33,8 +33,8 @@ before it is done (collapse.try_collapse). Around that (issue 13):
   triangles of a separate part or of a material unless `allow_drop_parts`;
 - `max_error` is a bound on the Hausdorff distance measured afterwards: counts are searched
   (`bounded_by_measured_error`), since no per-collapse bound is one on the result;
-- where the seam rules block the target, a second run with seams free from the start, and the result
-  nearer the input is kept (`_run_engine`);
+- where the seam rules block the target, or nearly, a second run with seams free from the start, and
+  the result nearer the input is kept (`_run_engine`);
 - a run that stops above its target says whether the shortest-edge method gets further.
 
 Each vertex's corners are a slice of one array (vfirst, vcount); a collapse writes the merged list of its
@@ -246,8 +246,9 @@ def simplify_mesh(
     keeps a uv of its own island; the seam's course changes); if that is not enough, any vertex may then
     leave its seam or cross uv islands (a corner takes the uv of the surviving corner of its own island, or
     keeps its own), and last cross material borders. info["seams_relaxed_at"] says when relaxing began.
-    Where the seams blocked the target, the engine also runs with every vertex free to leave its seam
-    from the first collapse, and keeps the result nearer the input (info["seams_free_from_start"]).
+    Where the seams blocked the target, or the target is near where they would, the engine also runs
+    with every vertex free to leave its seam from the first collapse, and keeps that result where it is
+    nearer the input (info["seams_free_from_start"]).
     `pose_matrices` (P, B, 4, 4), skinning matrices of animation poses for the mesh's bone links, make the
     cost the mean error over the bind pose and those poses (`pose_quadrics`).
     `placement`: "quadric" puts a collapse's vertex where its quadric is least; "optimal" does that and
@@ -592,9 +593,10 @@ class _Progress:
 
 
 def _run_engine(mesh: Mesh, target: int, max_error_abs: float | None, progress, options: dict):
-    """`_engine_run`; where the seam rules blocked the target, a second run with seams free from the
-    first collapse (FREE), and of the two the result nearer the target, then the one whose surface
-    lies nearer the input's (RMS distance, `_rms_distances`; info["seams_free_from_start"] says which).
+    """`_engine_run`; where the seam rules blocked the target or the target is near where they would
+    (NEAR_BLOCK), a second run with seams free from the first collapse (FREE), and of the two the
+    result nearer the target, then the one whose surface lies nearer the input's by GAIN (RMS distance,
+    `_rms_distances`; info["seams_free_from_start"] says which).
 
     The first run relaxes the seams only once they block, which leaves the last collapses to a mesh
     whose seams were kept at any cost until then; on characters that cost most of the accuracy.
@@ -606,13 +608,14 @@ def _run_engine(mesh: Mesh, target: int, max_error_abs: float | None, progress, 
     6.29 / 1.594; a 33,696-triangle Blender rig of uv islands at 12.5% 1.98 / 0.368 against 0.21 /
     0.011. The other way: the cottage (hard-surface, 393 parts) at 5%, 1.55 / 0.113 against 1.73 /
     0.130, and a tube cut into 8 x 16 uv islands at 5%, 6.49 / 0.818 against 5.75 / 0.864. Hence
-    both runs and a measurement; where the seams never block there is one run, as before."""
+    both runs and a measurement; far from where the seams block there is one run, as before."""
     tracker = _Progress(progress) if progress else None
     if progress:
         progress(0.0)
     out, info = _engine_run(mesh, target, max_error_abs, tracker, options, STRICT)
     info["seams_free_from_start"] = False
-    if info["relaxed"] and options["relax_seams"]:
+    near = target < NEAR_BLOCK * info["complex_vertices_in"]
+    if options["relax_seams"] and (info["relaxed"] or near):
         if tracker is not None:
             tracker.second()
         free, free_info = _engine_run(mesh, target, max_error_abs, tracker, options, FREE)
@@ -625,7 +628,7 @@ def _run_engine(mesh: Mesh, target: int, max_error_abs: float | None, progress, 
         )
         # the nearer target first (a run stuck above it keeps more of the surface), then the nearer surface
         over = [max(m.triangle_count - (target + 2), 0) for m in (out, free)]
-        if (over[1], errors[1]) < (over[0], errors[0]):
+        if (over[1], errors[1]) < (over[0], GAIN * errors[0]):
             free_info["seams_relaxed_at"] = info["seams_relaxed_at"]
             free_info["seconds"] += info["seconds"]
             out, info = free, free_info
@@ -639,6 +642,15 @@ def _run_engine(mesh: Mesh, target: int, max_error_abs: float | None, progress, 
 # dwarf at 10% took 142 ms in all at 20,000 samples, 50 ms at its 3,792, and 16 ms before the second run
 # (bind pose, best of 7, 2026-12-18)
 COMPARE_SAMPLES = (2_000, 20_000)
+# The strict rules block at 1.5-3.3 triangles per seam end or crossing (COMPLEX vertex) at the start: the
+# creature at 82 (40 of them), the goblin at 123 (38), the dwarf at 252 (83), the cottage at 1,240 (626).
+# Before they block they already cost: the dwarf at 474 triangles, 1.98% / 0.363% (Hausdorff / RMS of
+# the diagonal) against 1.67% / 0.316% with seams free, at 260 10.9% / 1.15% against 5.37% / 0.61%; the
+# goblin at 235, 5.93% / 0.84% against 5.07% / 0.76%, at 591 2.26% / 0.354% against 2.23% / 0.347%
+# (bind pose, 2026-12-18). Below this many triangles per COMPLEX vertex the second run is made too.
+NEAR_BLOCK = 8
+# and kept only when it is nearer by this factor: where the two are as near, the seams stay as they were
+GAIN = 0.98
 
 
 def _rms_distances(mesh: Mesh, results: tuple[Mesh, ...]) -> list[float]:
@@ -726,6 +738,7 @@ def _engine_run(
                 arrays = (pos, new_pos, new_wedge, wedge_vertex, tri_source)
                 work, channels = _prepare(mesh, *arrays, sides, pool, lap, **settings)
         setup_time = time.perf_counter() - started
+        complex_in = int(np.count_nonzero(work.vertices[0] == COMPLEX))
         before = (work.mesh[0].copy(), work.mesh[1].copy(), work.mesh[3].copy()) if options["refit"] else None
         reason = _collapse_heap(work) if options["heap"] else _collapse_passes(work, lap)
         if cancel is not None and cancel.is_set():
@@ -767,6 +780,7 @@ def _engine_run(
         "timings": lap.timings,
         "locked_vertices": int(np.count_nonzero((kind == LOCKED) & live)),
         "complex_vertices": int(np.count_nonzero((kind == COMPLEX) & live)),
+        "complex_vertices_in": complex_in,
         "sheet_vertices_split": split,
         "two_sided_pairs": 0 if back_of is None else int(np.count_nonzero(back_of >= 0)),
         "parts_dropped": work.dropped,
