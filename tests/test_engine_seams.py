@@ -215,3 +215,19 @@ def test_the_goblin_near_where_its_seams_block_is_made_with_them_free(corpus):
     error = surface_distance(model.mesh, out.mesh)
     # the seams kept until then gave 5.93% / 0.841% of the diagonal; free, 4.61% / 0.761%
     assert error["hausdorff_rel"] < 0.053 and error["rms_rel"] < 0.0080, error
+
+
+@pytest.mark.corpus
+def test_progress_rises_through_both_runs_made_near_the_block(corpus, caplog):
+    import meshreducer
+
+    model = meshreducer.load(corpus / "source-goblin" / "Goblin_Reference.smd")
+    values: list[float] = []
+    with caplog.at_level("INFO", logger="meshreducer.simplify.quadric"):
+        _, info = simplify_with_info(model, ratio=0.1, poses=None, progress=values.append)
+    assert info["seams_relaxed_at"] is None and info["seams_free_from_start"]
+    assert values[0] == 0.0 and values[-1] == 1.0
+    assert all(b >= a for a, b in itertools.pairwise(values))
+    # each run takes its share: the bar is neither full while the second runs nor stuck at the start
+    assert any(0.3 < v < 0.7 for v in values) and sum(v >= 0.999 for v in values) <= 2
+    assert "are near to blocking the target" in caplog.text

@@ -573,23 +573,35 @@ def _with_back_sides(out: Mesh, source: np.ndarray, mesh: Mesh, back_of: np.ndar
 
 
 class _Progress:
-    """The caller's progress over the engine's run and, where the seams block that one, a second run:
-    from the block on, the rest of the first and the whole second share what is left, in proportion."""
+    """The caller's progress over the engine's first run and a second one (`_run_engine`). Where the
+    second is known to follow from the start (`halve`), each run takes half; where the seams block the
+    first (`blocked`), the rest of it and the whole second share what is left, in proportion."""
 
     def __init__(self, report: Callable[[float], None]) -> None:
         self.report = report
         self.start, self.lo, self.hi = 0.0, 0.0, 1.0  # a run's fraction `start` is shown as `lo`, 1 as `hi`
+        self.planned = False
 
     def __call__(self, fraction: float) -> None:
         self.report(self.lo + (fraction - self.start) / (1.0 - self.start) * (self.hi - self.lo))
 
+    def halve(self) -> None:
+        self.hi, self.planned = 0.5, True
+
     def blocked(self, fraction: float) -> None:
         """The first run is blocked at `fraction`: its remaining 1 - fraction and a second run's 1."""
-        self.start = self.lo = fraction
-        self.hi = fraction + (1.0 - fraction) * (1.0 - fraction) / (2.0 - fraction)
+        if not self.planned:
+            self.start = self.lo = fraction
+            self.hi = fraction + (1.0 - fraction) * (1.0 - fraction) / (2.0 - fraction)
+            self.planned = True
 
     def second(self) -> None:
         self.start, self.lo, self.hi = 0.0, self.hi, 1.0
+
+
+def _near_block(target: int, complex_in: int) -> bool:
+    """Whether the target is near where the strict seam rules block (NEAR_BLOCK)."""
+    return target < NEAR_BLOCK * complex_in
 
 
 def _run_engine(mesh: Mesh, target: int, max_error_abs: float | None, progress, options: dict):
@@ -614,16 +626,17 @@ def _run_engine(mesh: Mesh, target: int, max_error_abs: float | None, progress, 
         progress(0.0)
     out, info = _engine_run(mesh, target, max_error_abs, tracker, options, STRICT)
     info["seams_free_from_start"] = False
-    near = target < NEAR_BLOCK * info["complex_vertices_in"]
+    near = _near_block(target, info["complex_vertices_in"])
     if options["relax_seams"] and (info["relaxed"] or near):
         if tracker is not None:
             tracker.second()
         free, free_info = _engine_run(mesh, target, max_error_abs, tracker, options, FREE)
         errors = _rms_distances(mesh, (out, free))
         log.info(
-            "the seams blocked the target at %d triangles; RMS distance %.3g relaxing them there, %.3g"
-            " with seams free from the start",
-            info["seams_relaxed_at"],
+            "the seams %s; RMS distance %.3g with them kept, %.3g with them free from the start",
+            "are near to blocking the target"
+            if info["seams_relaxed_at"] is None
+            else f"blocked the target at {info['seams_relaxed_at']} triangles",
             *errors,
         )
         # the nearer target first (a run stuck above it keeps more of the surface), then the nearer surface
@@ -739,6 +752,9 @@ def _engine_run(
                 work, channels = _prepare(mesh, *arrays, sides, pool, lap, **settings)
         setup_time = time.perf_counter() - started
         complex_in = int(np.count_nonzero(work.vertices[0] == COMPLEX))
+        second = relax_from == STRICT and options["relax_seams"] and _near_block(target, complex_in)
+        if progress is not None and second:
+            progress.halve()  # a second run follows (`_run_engine`)
         before = (work.mesh[0].copy(), work.mesh[1].copy(), work.mesh[3].copy()) if options["refit"] else None
         reason = _collapse_heap(work) if options["heap"] else _collapse_passes(work, lap)
         if cancel is not None and cancel.is_set():
