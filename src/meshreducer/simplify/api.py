@@ -69,14 +69,14 @@ def simplify_with_info(
     allow_drop_parts (let separate parts and materials vanish; by default each keeps its simplest
     closed shape); quadric takes uv_weight, normal_weight, border_weight, seam_weight, normalize_cost,
     strategy ("passes" or "heap"), relax_seams and placement ("optimal", "quadric" or "vertex"); shortest-edge
-    takes samples. Quadric also gives ``relaxed``:
-    (level, triangles) for each time it loosened the seam rules to reach the target (1: seam ends and
-    crossings move; 2: vertices leave seams and cross uv islands; 3: material borders move too; the
-    triangles are the input's for a run whose seams were free from the start), ``seams_relaxed_at``
-    (the triangles left where the strict seam rules blocked the target, else None),
-    ``seams_free_from_start`` (where they blocked it or nearly, the engine ran again with seams free
-    from the start and kept that result, being nearer the input), and ``source_triangles``: for each output triangle, the input triangle it descends from; and ``poses``:
-    the (animation name, frame) pairs it weighed.
+    takes samples. Quadric also gives ``relaxed``: (level, triangles) for each time it loosened the
+    seam rules to reach the target (1: seam ends and crossings move; 2: vertices leave seams and cross
+    uv islands; 3: material borders move too; the triangles are the input's for a run whose seams were
+    free from the start); ``seams_relaxed_at``: the triangles left where the strict seam rules blocked
+    the target, else None; ``seams_free_from_start``: whether the result comes from a second run with
+    seams free from the start (made where the rules blocked the target or nearly, and kept for being
+    nearer the input); ``source_triangles``: for each output triangle, the input triangle it descends
+    from; and ``poses``: the (animation name, frame) pairs it weighed.
     """
     if method not in _MODULES:
         raise SimplifyError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
