@@ -599,9 +599,9 @@ class _Progress:
         self.start, self.lo, self.hi = 0.0, self.hi, 1.0
 
 
-def _near_block(target: int, complex_in: int) -> bool:
-    """Whether the target is near where the strict seam rules block (NEAR_BLOCK)."""
-    return target < NEAR_BLOCK * complex_in
+def _near_block(target: int, complex_in: int, options: dict) -> bool:
+    """Whether seams may relax and the target is near where the strict seam rules block (NEAR_BLOCK)."""
+    return options["relax_seams"] and target < NEAR_BLOCK * complex_in
 
 
 def _run_engine(mesh: Mesh, target: int, max_error_abs: float | None, progress, options: dict):
@@ -626,8 +626,8 @@ def _run_engine(mesh: Mesh, target: int, max_error_abs: float | None, progress, 
         progress(0.0)
     out, info = _engine_run(mesh, target, max_error_abs, tracker, options, STRICT)
     info["seams_free_from_start"] = False
-    near = _near_block(target, info["complex_vertices_in"])
-    if options["relax_seams"] and (info["relaxed"] or near):
+    # (a first run relaxes only where relax_seams lets it)
+    if info["relaxed"] or _near_block(target, info["complex_vertices_in"], options):
         if tracker is not None:
             tracker.second()
         free, free_info = _engine_run(mesh, target, max_error_abs, tracker, options, FREE)
@@ -643,7 +643,6 @@ def _run_engine(mesh: Mesh, target: int, max_error_abs: float | None, progress, 
         over = [max(m.triangle_count - (target + 2), 0) for m in (out, free)]
         if (over[1], errors[1]) < (over[0], GAIN * errors[0]):
             free_info["seams_relaxed_at"] = info["seams_relaxed_at"]
-            free_info["seconds"] += info["seconds"]
             out, info = free, free_info
             info["seams_free_from_start"] = True
     if progress:
@@ -752,8 +751,7 @@ def _engine_run(
                 work, channels = _prepare(mesh, *arrays, sides, pool, lap, **settings)
         setup_time = time.perf_counter() - started
         complex_in = int(np.count_nonzero(work.vertices[0] == COMPLEX))
-        second = relax_from == STRICT and options["relax_seams"] and _near_block(target, complex_in)
-        if progress is not None and second:
+        if progress is not None and relax_from == STRICT and _near_block(target, complex_in, options):
             progress.halve()  # a second run follows (`_run_engine`)
         before = (work.mesh[0].copy(), work.mesh[1].copy(), work.mesh[3].copy()) if options["refit"] else None
         reason = _collapse_heap(work) if options["heap"] else _collapse_passes(work, lap)
