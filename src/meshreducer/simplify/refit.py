@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._jit import kernel
+from .._jit import inline_kernel, kernel
 from .quadrics import quadric_error
 from .topology import fill_corner_lists
 
@@ -102,32 +102,20 @@ def refit_positions(
     kept = np.zeros(n, dtype=np.bool_)
     kept[tris] = True
     # the samples: input vertices and centroids (every one when few, else evenly spaced ones)
-    alive_ids = np.flatnonzero(alive_in > 0)
-    corners_in = np.ascontiguousarray(tri_in.reshape(-1, 3)[alive_ids])
-    used = np.zeros(n, dtype=np.bool_)
-    used[corners_in.reshape(-1)] = True
-    # the input's vertices first (a sharp detail is one), then centroids as far as the budget goes
     budget = max(SAMPLES, SAMPLES_PER_VERTEX * int(kept.sum()))
-    vertices = int(used.sum())
-    vertex_step = max(1, -(-vertices // budget))
-    spare = budget - -(-vertices // vertex_step)
-    centroid_step = max(1, -(-len(corners_in) // spare)) if spare > 0 else 0  # 0: no centroids
-    points, normals, weights, start, home = _samples(
-        pos_in, corners_in, used, np.int64(vertex_step), np.int64(centroid_step)
-    )
+    points, normals, weights, start, home = _samples(pos_in, tri_in, alive_in, np.int64(budget))
     if len(points) == 0:
         return 0
-    first, neighbours = _vertex_graph(corners_in, n)
-    nearest_kept = _nearest_kept(first, neighbours, kept)
+    nearest_kept = _nearest_kept(tri_in, alive_in, kept)
     vfirst, vcount, corners = _fans(tris, n)
     x0 = pos.copy()
     free = kept & ~fixed
     area = _vertex_areas(pos, tris, n)
     reach = _plane_distances(q, pos) * GROWTH + REACH
-    # a centroid's search starts at its own input triangle, where that lives on
-    number = np.full(len(tri_alive), -1, dtype=np.int64)
-    number[live_ids] = np.arange(len(live_ids))
-    ties = np.where(home >= 0, number[alive_ids[np.maximum(home, 0)]], -1)
+    # a centroid's search starts at its own input triangle, where that lives on (its number among the
+    # simplified triangles)
+    at = np.minimum(np.searchsorted(live_ids, home), len(live_ids) - 1)
+    ties = np.where((home >= 0) & (live_ids[at] == home), at, -1)
     bary = np.zeros((len(points), 3))
     unknowns = _unknowns(x0, np.flatnonzero(kept), free, area * PULL)
     samples = (points, normals, weights, start)
@@ -162,92 +150,95 @@ def _plane_distances(q, pos):
 
 
 @kernel
-def _samples(pos_in, corners, used, vertex_step, step):
+def _samples(pos_in, tri_in, alive_in, budget):
     """(points, normals, weights, where each point's search starts: an input vertex; and for a
-    centroid its triangle, else -1) of the input surface: every `vertex_step`-th used vertex (weighted
-    by a third of its triangles' area, its normal their area-weighted one) and every `step`-th
-    triangle's centroid (by its area); the vertices and the centroids each weigh half the area (with
-    `step` 0, no centroids: the vertices weigh all of it)."""
+    centroid its input triangle, else -1) of the live input triangles' surface, about `budget` of
+    them: the input's vertices first (a sharp detail is one), every `vertex_step`-th of those the live
+    triangles use (weighted by a third of its triangles' area, its normal their area-weighted one),
+    then every `step`-th live triangle's centroid (by its area) as far as the budget goes; the vertices
+    and the centroids each weigh half the area (with no centroids, the vertices weigh all of it).
+
+    Only the sampled vertices get a sum: the arrays over every input vertex and triangle this once
+    made (their normals and areas: 43 MB on the 898,752-triangle mesh, pages new to the process) cost
+    more than the arithmetic. Measured there at 2% (in-process, the kernel's own time, after a warm-up):
+    48 ms before, 17 ms now; the outputs are the same to the bit."""
     n = pos_in.shape[0]
-    m = corners.shape[0]
-    vertex_normal = np.zeros((n, 3))
-    vertex_area = np.zeros(n)
-    cross = np.empty((m, 3))
-    area = np.empty(m)
-    for t in range(m):
-        a, b, c = corners[t, 0], corners[t, 1], corners[t, 2]
-        nx, ny, nz = _normal(pos_in, a, b, c)
-        cross[t, 0], cross[t, 1], cross[t, 2] = nx, ny, nz
-        area[t] = 0.5 * np.sqrt(nx * nx + ny * ny + nz * nz)
-        for v in (a, b, c):
-            vertex_normal[v, 0] += nx
-            vertex_normal[v, 1] += ny
-            vertex_normal[v, 2] += nz
-            vertex_area[v] += area[t] / 3.0
-    count = np.int64(0)
+    used = np.zeros(n, dtype=np.bool_)
+    live = np.int64(0)
+    for t in range(alive_in.shape[0]):
+        if alive_in[t] > 0:
+            live += 1
+            for k in range(3):
+                used[tri_in[3 * t + k]] = True
+    vertices = np.int64(0)
     for v in range(n):
         if used[v]:
-            count += 1
+            vertices += 1
+    vertex_step = max(np.int64(1), (vertices + budget - 1) // budget)
+    sampled = (vertices + vertex_step - 1) // vertex_step
+    spare = budget - sampled
+    step = max(np.int64(1), (live + spare - 1) // spare) if spare > 0 else np.int64(0)  # 0: no centroids
     share = 0.5 if step > 0 else 1.0
-    count = (count + vertex_step - 1) // vertex_step + ((m + step - 1) // step if step > 0 else 0)
+    count = sampled + ((live + step - 1) // step if step > 0 else 0)
     points = np.empty((count, 3))
-    normals = np.empty((count, 3))
-    weights = np.empty(count)
+    normals = np.zeros((count, 3))
+    weights = np.zeros(count)
     start = np.empty(count, dtype=np.int64)
     home = np.full(count, -1, dtype=np.int64)
+    slot = np.full(n, -1, dtype=np.int64)  # each sampled vertex's row
     i = 0
     seen = np.int64(0)
     for v in range(n):
         if used[v]:
             if seen % vertex_step == 0:
+                slot[v] = i
                 for k in range(3):
                     points[i, k] = pos_in[v, k]
-                    normals[i, k] = vertex_normal[v, k]
-                weights[i] = vertex_area[v] * vertex_step * share
                 start[i] = v
                 i += 1
             seen += 1
-    for t in range(0, m if step > 0 else 0, max(step, 1)):
-        for k in range(3):
-            points[i, k] = (
-                pos_in[corners[t, 0], k] + pos_in[corners[t, 1], k] + pos_in[corners[t, 2], k]
-            ) / 3.0
-            normals[i, k] = cross[t, k]
-        weights[i] = area[t] * step * 0.5
-        start[i] = corners[t, 0]
-        home[i] = t
-        i += 1
+    j = np.int64(0)  # the live triangles counted so far
+    for t in range(alive_in.shape[0]):
+        if alive_in[t] <= 0:
+            continue
+        a, b, c = tri_in[3 * t], tri_in[3 * t + 1], tri_in[3 * t + 2]
+        nx, ny, nz = _normal(pos_in, a, b, c)
+        area = 0.5 * np.sqrt(nx * nx + ny * ny + nz * nz)
+        for v in (a, b, c):
+            r = slot[v]
+            if r >= 0:
+                normals[r, 0] += nx
+                normals[r, 1] += ny
+                normals[r, 2] += nz
+                weights[r] += area / 3.0
+        if step > 0 and j % step == 0:
+            for k in range(3):
+                points[i, k] = (pos_in[a, k] + pos_in[b, k] + pos_in[c, k]) / 3.0
+            normals[i, 0], normals[i, 1], normals[i, 2] = nx, ny, nz
+            weights[i] = area * step * 0.5
+            start[i] = a
+            home[i] = t
+            i += 1
+        j += 1
+    for r in range(sampled):
+        weights[r] = weights[r] * vertex_step * share
     return points, normals, weights, start, home
 
 
 @kernel
-def _vertex_graph(corners, n):
-    """The input's edges as neighbour lists: vertex v's neighbours are neighbours[first[v]:first[v + 1]]
-    (an edge of two triangles is listed twice; the search does not mind)."""
-    first = np.zeros(n + 1, dtype=np.int64)
-    for t in range(corners.shape[0]):
-        for k in range(3):
-            first[corners[t, k] + 1] += 2
-    for v in range(n):
-        first[v + 1] += first[v]
-    fill = first[:-1].copy()
-    out = np.empty(first[n], dtype=np.int64)
-    for t in range(corners.shape[0]):
-        for k in range(3):
-            v = corners[t, k]
-            out[fill[v]] = corners[t, (k + 1) % 3]
-            out[fill[v] + 1] = corners[t, (k + 2) % 3]
-            fill[v] += 2
-    return first, out
-
-
-@kernel
-def _nearest_kept(first, neighbours, kept):
-    """For every vertex, a kept vertex fewest input edges away (itself when kept): a search over the
-    input's edges from all kept vertices at once; -1 where none is reachable."""
+def _nearest_kept(tri_in, alive_in, kept):
+    """For every vertex, a kept vertex fewest edges of the live input triangles away (itself when
+    kept): a search from all kept vertices at once; -1 where none is reachable. A vertex's neighbours
+    are the other corners of its corners' triangles (`fill_corner_lists`), with no list of edges of
+    their own: on the 898,752-triangle mesh its arrays take 23 MB, where the edge lists and search
+    before took 58 MB."""
     n = kept.shape[0]
+    first = np.empty(n, dtype=np.int64)
+    count = np.empty(n, dtype=np.int32)
+    corners = np.empty(tri_in.shape[0], dtype=np.int32)
+    fill_corner_lists(tri_in, alive_in, first, count, corners)
     out = np.full(n, -1, dtype=np.int64)
-    queue = np.empty(n, dtype=np.int64)
+    queue = first.copy()  # (any n numbers: the queue's room)
     tail = 0
     for v in range(n):
         if kept[v]:
@@ -258,12 +249,14 @@ def _nearest_kept(first, neighbours, kept):
     while head < tail:
         v = queue[head]
         head += 1
-        for i in range(first[v], first[v + 1]):
-            u = neighbours[i]
-            if out[u] < 0:
-                out[u] = out[v]
-                queue[tail] = u
-                tail += 1
+        for i in range(first[v], first[v] + count[v]):
+            c = np.int64(corners[i])
+            t3 = c - c % 3
+            for u in (tri_in[t3 + (c + 1) % 3], tri_in[t3 + (c + 2) % 3]):
+                if out[u] < 0:
+                    out[u] = out[v]
+                    queue[tail] = u
+                    tail += 1
     return out
 
 
@@ -291,7 +284,7 @@ def _vertex_areas(pos, tri_pos, n):
     return out
 
 
-@kernel
+@inline_kernel
 def closest_weights(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     """(squared distance, weight of b, weight of c) of the point of triangle abc nearest p (Ericson,
     Real-Time Collision Detection, 5.1.5); that point is a + v (b - a) + w (c - a)."""
@@ -351,7 +344,7 @@ def _triangles(pos, tri_pos):
     return out
 
 
-@kernel
+@inline_kernel
 def _closest_row(px, py, pz, rows, t):
     return closest_weights(
         px, py, pz, rows[t, 0], rows[t, 1], rows[t, 2], rows[t, 3], rows[t, 4], rows[t, 5],
@@ -588,7 +581,7 @@ def _guard(pos, x0, tri_pos, ref, flip_cos, reach, q):
                         changed = True
 
 
-@kernel
+@inline_kernel
 def _normal(p, a, b, c):
     ux, uy, uz = p[b, 0] - p[a, 0], p[b, 1] - p[a, 1], p[b, 2] - p[a, 2]
     vx, vy, vz = p[c, 0] - p[a, 0], p[c, 1] - p[a, 1], p[c, 2] - p[a, 2]
