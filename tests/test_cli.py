@@ -202,6 +202,21 @@ def test_reduce_to_another_folder_keeps_textures_and_animations(corpus, tmp_path
     assert np.isfinite(positions).all()
 
 
+def test_reduce_says_where_the_uv_seams_moved(corpus, tmp_path):
+    # the dwarf's seams stop the strict rules at about 250 triangles: at 10% (189) the run with seams
+    # free from the start is kept, and the summary says so; at 50% the seams hold and it says nothing
+    ref = corpus / "goldsrc-dwarf" / "ref.SMD"
+    code, low, err = run("reduce", ref, "-o", tmp_path / "low.smd", "--ratio", "0.1", "--poses", "bind")
+    assert code == 0, err
+    assert re.search(
+        r"uv seams free from the start \(held, they stop the reduction at [\d,]+ triangles\)", low
+    )
+    assert "the texture may slide along them" in low
+    code, half, err = run("reduce", ref, "-o", tmp_path / "half.smd", "--ratio", "0.5", "--poses", "bind")
+    assert code == 0, err
+    assert "seams" not in half and "texture" not in half, half
+
+
 def test_obj_to_smd_names_materials_after_their_textures(tmp_path):
     from PIL import Image
 
