@@ -80,6 +80,27 @@ def test_nearest_triangle_search_matches_brute_force():
     assert np.allclose(got, brute, rtol=0, atol=1e-12)
 
 
+def test_a_large_search_splits_over_two_threads_with_the_same_distances(monkeypatch):
+    from meshreducer import metrics
+
+    sphere = trimesh.creation.icosphere(subdivisions=4)
+    surface = metrics._Surface(mesh_of(sphere.vertices, sphere.faces))
+    points = np.random.default_rng(3).normal(size=(30_000, 3))
+    monkeypatch.setattr(metrics.os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    shared = []
+    submit = metrics._second_thread().submit
+    monkeypatch.setattr(metrics._second_thread(), "submit", lambda *a: shared.append(len(a[1])) or submit(*a))
+    two = surface.distances(points)
+    assert shared == [15_000]  # the second thread took the second half
+    monkeypatch.setattr(metrics, "THREAD_MIN", 10**9)
+    one = surface.distances(points)
+    assert np.array_equal(one, two)
+    np.testing.assert_allclose(one, np.abs(np.linalg.norm(points, axis=1) - 1.0), atol=0.01)
+    # a process that may use one core (a batch worker pinned to its own) searches on one thread
+    monkeypatch.setattr(metrics.os, "sched_getaffinity", lambda pid: {0}, raising=False)
+    assert metrics._second_thread() is None
+
+
 def test_identical_meshes_are_zero_apart():
     mesh = cube(1.0)
     r = surface_distance(mesh, mesh.copy(), samples=5000)

@@ -12,7 +12,10 @@ larger" gives with MeshLab's filter). Values relative to A's bounding-box diagon
 from __future__ import annotations
 
 import math
+import os
+import threading
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
 import numpy as np
@@ -21,6 +24,13 @@ from ._jit import jit
 from .model import Animation, Mesh, Model
 
 LEAF_SIZE = 4  # triangles per leaf of the hierarchy
+# A search of this many points or more runs on two threads, each over half of them, where the process
+# may use two cores (a batch worker pinned to one runs one). Measured (in-process, best of 3, side by
+# side, 2 cores): the goblin against its 25% LOD posed at 16 frames 2,039 -> 1,211 ms, the bunny
+# against its 10% LOD (surface_distance, 200,000 samples) 560 -> 317 ms; the figures are the same to
+# the bit. Searching the points in Morton order as well saved 11% on one thread and nothing on two
+# (the sort costs what the caches gain)
+THREAD_MIN = 20_000
 
 
 @jit
@@ -108,10 +118,11 @@ def _box2(px, py, pz, lo, hi, node):
 
 
 @jit
-def _nearest_distances(points, corners, tlo, thi, lo, hi, first_leaf, n_tris):
-    """Distance from every point to the nearest triangle of an implicit BVH (see `_Surface`); corners is
-    (M, 9): the three corners of each triangle in BVH order, tlo/thi their boxes."""
-    out = np.empty(points.shape[0])
+def _nearest_distances(points, tree, first_leaf, n_tris, out):
+    """out[i] = the distance from points[i] to the nearest triangle of an implicit BVH (see `_Surface`);
+    tree = (corners, tlo, thi, lo, hi): corners (M, 9) the three corners of each triangle in BVH order,
+    tlo/thi their boxes, lo/hi the nodes' boxes."""
+    corners, tlo, thi, lo, hi = tree
     stack = np.empty(128, np.int64)
     for i in range(points.shape[0]):
         px, py, pz = points[i, 0], points[i, 1], points[i, 2]
@@ -156,7 +167,21 @@ def _nearest_distances(points, corners, tlo, thi, lo, hi, first_leaf, n_tris):
                 stack[top + 1] = left + 1
             top += 2
         out[i] = math.sqrt(best)
-    return out
+
+
+_POOL: ThreadPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def _second_thread() -> ThreadPoolExecutor | None:
+    """The thread a large search shares its points with, where this process may use two cores."""
+    global _POOL
+    if hasattr(os, "sched_getaffinity") and len(os.sched_getaffinity(0)) < 2:
+        return None
+    with _POOL_LOCK:
+        if _POOL is None:
+            _POOL = ThreadPoolExecutor(1, thread_name_prefix="meshreducer-metrics")
+        return _POOL
 
 
 @jit
@@ -265,9 +290,18 @@ class _Surface:
         points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
         if self.count == 0:
             return np.full(len(points), np.inf)
-        return _nearest_distances(
-            points, self.corners, self.tri_lo, self.tri_hi, self.lo, self.hi, self.first_leaf, self.count
-        )
+        out = np.empty(len(points))
+        tree = (self.corners, self.tri_lo, self.tri_hi, self.lo, self.hi)
+        pool = _second_thread() if len(points) >= THREAD_MIN else None
+        if pool is None:
+            _nearest_distances(points, tree, self.first_leaf, self.count, out)
+            return out
+        half = len(points) // 2  # (each thread writes the distances of its own points)
+        rest = (points[half:], tree, self.first_leaf, self.count, out[half:])
+        other = pool.submit(_nearest_distances, *rest)
+        _nearest_distances(points[:half], tree, self.first_leaf, self.count, out[:half])
+        other.result()
+        return out
 
 
 def distances_to_surface(points: np.ndarray, mesh: Mesh) -> np.ndarray:
