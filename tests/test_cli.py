@@ -215,6 +215,12 @@ def test_reduce_says_where_the_uv_seams_moved(corpus, tmp_path):
     code, half, err = run("reduce", ref, "-o", tmp_path / "half.smd", "--ratio", "0.5", "--poses", "bind")
     assert code == 0, err
     assert "seams" not in half and "texture" not in half, half
+    # and `lod` says it of each level where they moved, below its table
+    args = ("lod", ref, "-o", tmp_path / "set", "--ratios", "0.5,0.1", "--poses", "bind", "--frames", "2")
+    code, table, err = run(*args)
+    assert code == 0, err
+    assert re.search(r"^LOD2: uv seams free from the start \(held, they stop the reduction at", table, re.M)
+    assert "LOD1:" not in table, table
 
 
 def test_obj_to_smd_names_materials_after_their_textures(tmp_path):

@@ -35,6 +35,7 @@ from ._cli_common import (
     pick_animation,
     refuse_overwriting,
     save_model,
+    seams_said,
     set_fps,
 )
 from ._console import Progress
@@ -328,29 +329,14 @@ def reduce(
         error = f", error {percent(facts['error'])} of the diagonal ({how})"
     if facts.get("poses"):
         error += f", {len(facts['poses'])} poses weighed"
-    error += _seams_said(facts)
+    seams = seams_said(facts)
+    if seams:
+        error += f", {seams}"
     click.echo(
         f"{Path(src).name}: {before:,} -> {after:,} triangles ({percent(after / before if before else 0)}), "
         f"{model.mesh.vertex_count:,} -> {reduced.mesh.vertex_count:,} vertices{error}, {elapsed:.2f} s -> {dst}"
     )
     _echo_animation_files(embedded)
-
-
-def _seams_said(facts: dict) -> str:
-    """What the summary says of the uv seams and material borders where the engine let them move (a
-    texture may then slide along them), from `simplify_with_info`'s facts; "" where they held."""
-    blocked = facts.get("seams_relaxed_at")
-    if facts.get("seams_free_from_start"):
-        why = f"held, they stop the reduction at {blocked:,} triangles" if blocked else "nearer the input so"
-        said = f", uv seams free from the start ({why})"
-    elif facts.get("relaxed"):
-        said = f", uv seams held down to {facts['relaxed'][0][1]:,} triangles, then moved"
-    else:
-        return ""
-    borders = [t for level, t in facts.get("relaxed", []) if level >= 3]
-    if borders:
-        said += f", material borders from {borders[0]:,} triangles on"
-    return said + ": the texture may slide along them"
 
 
 def _frames(value: str) -> str | int:
