@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 import trimesh
@@ -86,7 +88,7 @@ def test_a_large_search_splits_over_two_threads_with_the_same_distances(monkeypa
     sphere = trimesh.creation.icosphere(subdivisions=4)
     surface = metrics._Surface(mesh_of(sphere.vertices, sphere.faces))
     points = np.random.default_rng(3).normal(size=(30_000, 3))
-    monkeypatch.setattr(metrics.os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
     shared = []
     submit = metrics._second_thread().submit
     monkeypatch.setattr(metrics._second_thread(), "submit", lambda *a: shared.append(len(a[1])) or submit(*a))
@@ -97,7 +99,7 @@ def test_a_large_search_splits_over_two_threads_with_the_same_distances(monkeypa
     assert np.array_equal(one, two)
     np.testing.assert_allclose(one, np.abs(np.linalg.norm(points, axis=1) - 1.0), atol=0.01)
     # a process that may use one core (a batch worker pinned to its own) searches on one thread
-    monkeypatch.setattr(metrics.os, "sched_getaffinity", lambda pid: {0}, raising=False)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0}, raising=False)
     assert metrics._second_thread() is None
 
 

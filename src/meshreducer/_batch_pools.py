@@ -34,6 +34,7 @@ from ._batch_cache import Job
 from ._batch_plan import Plan
 from ._batch_settings import BatchUsageError
 from ._batch_worker import Task, prepare, run_task
+from ._cores import cores
 
 
 def make_task(plan: Plan, job: Job, thumbnails: bool) -> Task:
@@ -111,11 +112,6 @@ def _worker_main(conn) -> None:
             logging.shutdown()
             os._exit(0)
         conn.send(("result", run_task(task)))
-
-
-def cores() -> list[int]:
-    """The cores this process may run on (none where the system does not say)."""
-    return sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
 
 
 def _cores_to_pin(jobs: int) -> list[int]:

@@ -216,8 +216,8 @@ def seams_said(facts: dict) -> str:
     if facts.get("seams_free_from_start"):
         why = f"held, they stop the reduction at {blocked:,} triangles" if blocked else "nearer the input so"
         said = f"uv seams free from the start ({why})"
-    elif facts.get("relaxed"):
-        said = f"uv seams held down to {facts['relaxed'][0][1]:,} triangles, then moved"
+    elif blocked is not None:
+        said = f"uv seams held down to {blocked:,} triangles, then moved"
     else:
         return ""
     borders = [t for level, t in facts.get("relaxed", []) if level >= 3]

@@ -181,7 +181,7 @@ def lod(
     ]
     if len(lods.chain) == 1:
         notes.append("no LOD was made: the first level would not be 1.5x smaller (or passed --max-error)")
-    notes += [f"LOD{x.level}: {seams_said(x.info)}" for x in lods.chain[1:] if seams_said(x.info)]
+    notes += [f"LOD{x.level}: {said}" for x in lods.chain[1:] if (said := seams_said(x.info))]
     if quiet:
         return
     click.echo(_table(lods.chain, where.files, where.reference))

@@ -34,7 +34,7 @@ from typing import Any
 
 from ._batch_cache import Job, Manifest, cache_key, decide, freshness, sha256_file, thumbnail_path
 from ._batch_plan import AnimationRef, ModelPlan, OutputPlan, Plan, parse_qc, plan_batch
-from ._batch_pools import DaskPool, ProcessPool, cores, make_task
+from ._batch_pools import DaskPool, ProcessPool, make_task
 from ._batch_settings import (
     CRASH_HOOK,
     DELAY_HOOK,
@@ -51,6 +51,7 @@ from ._batch_settings import (
     gltf_available,
 )
 from ._batch_worker import THUMB_SIZE, Task, run_task
+from ._cores import core_count
 
 
 @dataclass
@@ -105,7 +106,7 @@ def _locked(out: Path) -> Any:
 
 def default_jobs() -> int:
     """All the cores this process may use."""
-    return len(cores()) or os.cpu_count() or 1
+    return core_count()
 
 
 def open_pool(

@@ -12,7 +12,6 @@ larger" gives with MeshLab's filter). Values relative to A's bounding-box diagon
 from __future__ import annotations
 
 import math
-import os
 import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -20,6 +19,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from ._cores import core_count
 from ._jit import jit
 from .model import Animation, Mesh, Model
 
@@ -176,7 +176,7 @@ _POOL_LOCK = threading.Lock()
 def _second_thread() -> ThreadPoolExecutor | None:
     """The thread a large search shares its points with, where this process may use two cores."""
     global _POOL
-    if hasattr(os, "sched_getaffinity") and len(os.sched_getaffinity(0)) < 2:
+    if core_count() < 2:
         return None
     with _POOL_LOCK:
         if _POOL is None:

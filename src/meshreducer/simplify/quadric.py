@@ -54,7 +54,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import threading
 import time
 from collections.abc import Callable
@@ -63,6 +62,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._cores import core_count
 from ..errors import Cancelled, SimplifyError
 from ..geometry import bounds
 from ..model import Mesh
@@ -1324,10 +1324,9 @@ def _drop_parts(work: _Work) -> bool:
 
 
 def _cores() -> int:
-    """The cores this process may run on (a container or `taskset` may allow fewer than the machine has)."""
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
+    """The cores this process may run on (`_cores.core_count`; the tests and bench/simplify.py's
+    one-core row replace this function)."""
+    return core_count()
 
 
 def _live_vertices(tri_pos: np.ndarray, tri_alive: np.ndarray, n: int) -> np.ndarray:

@@ -238,7 +238,7 @@ def _nearest_kept(tri_in, alive_in, kept):
     corners = np.empty(tri_in.shape[0], dtype=np.int32)
     fill_corner_lists(tri_in, alive_in, first, count, corners)
     out = np.full(n, -1, dtype=np.int64)
-    queue = first.copy()  # (any n numbers: the queue's room)
+    queue = np.empty(n, dtype=np.int64)
     tail = 0
     for v in range(n):
         if kept[v]:
