@@ -834,6 +834,26 @@ def test_glb_inputs_keep_their_own_animations(tmp_path: Path, lod_set: bool) -> 
         assert lod.animations[0].frame_count == model.animations[0].frame_count
 
 
+def test_the_manifest_the_line_and_the_report_say_where_uv_seams_moved(corpus: Path, tmp_path: Path) -> None:
+    """As `reduce` and `lod` say it: the dwarf at 10% is made with its seams free (they stop the
+    reduction at 250 triangles), at 50% they hold. A GoldSrc model's line names no $lod (it has none)."""
+    src, out, page = tmp_path / "src", tmp_path / "out", tmp_path / "report.html"
+    _copy_tree(corpus / "goldsrc-dwarf", src / "goldsrc-dwarf")
+    r = _cli(str(src), "-o", str(out), "--ratio", "0.5,0.1", "-v", "--report", str(page), env=_env())
+    assert r.returncode == 0, r.stderr
+    (record,) = [json.loads(line) for line in (out / b.MANIFEST).read_text().splitlines()]
+    first, second = record["levels"]
+    assert (first["seams_free_from_start"], first["seams_relaxed_at"], first["relaxed"]) == (False, None, [])
+    assert second["seams_free_from_start"] and second["seams_relaxed_at"] > second["triangles"]
+    said = (
+        f"LOD2: uv seams free from the start (held, they stop the reduction at {second['seams_relaxed_at']:,}"
+    )
+    assert f"  {said}" in r.stdout.splitlines()[-2] and "LOD1: uv" not in r.stdout
+    assert "$lod" not in r.stdout and "1 model: 1 made" in r.stdout
+    text = page.read_text()
+    assert said in text and "LOD1: uv" not in text
+
+
 @pytest.mark.parametrize("lod_set", [False, True], ids=["reductions", "lod-set"])
 def test_a_glbs_animation_goes_beside_its_smd_lods(tmp_path: Path, lod_set: bool) -> None:
     """SMD LODs of a glTF that holds an animation get it as an animation SMD beside them (an SMD
@@ -848,11 +868,16 @@ def test_a_glbs_animation_goes_beside_its_smd_lods(tmp_path: Path, lod_set: bool
     src.mkdir()
     save(sample.load(), src / "lizard.glb")
     settings = b.Settings(formats=("smd",)) if lod_set else _settings(formats=("smd",))
-    result = b.run_batch(b.plan_batch([src], out, settings), jobs=1)
+    page = tmp_path / "report.html"
+    result = b.run_batch(b.plan_batch([src], out, settings), jobs=1, report=page)
     assert result.count("made") == 1, [o.reason for o in result.failed]
     walk = out / f"lizard_{sample.ANIMATION}.smd"
     record = result.outcomes[0].record
     assert [o["path"] for o in record["outputs"] if o["format"] == "smd-animation"] == [walk.name]
+    # the report names it as what it is (it once called every file beside the levels a QC fragment)
+    text = page.read_text()
+    assert f'animation: <span class="files">{walk.name}</span>' in text
+    assert ('QC fragment: <span class="files">lizard_lod.qc</span>' in text) is lod_set
     lod = load(out / "lizard_lod1.smd", animations=[walk])
     assert lod.animations[0].frame_count == 41 and len(lod.skeleton) == len(sample.load().skeleton)
     if lod_set:  # the QC plays it at the glb's rate

@@ -177,6 +177,15 @@ def test_the_cli_says_once_that_it_compiles_and_when_it_is_done(tty):
         assert "\r" not in text and len(text.splitlines()) == 2, "a log gets two clean lines"
 
 
+def test_the_notice_counts_one_kernel_in_the_singular():
+    stream = _Terminal(False)
+    notice = KernelNotice(stream)
+    notice.emit(_record(logging.INFO, "compiling %s", "io.smd._scan"))
+    notice.emit(_record(logging.DEBUG, "compiled %s in 1.0 s", "io.smd._scan"))
+    notice.finish()
+    assert "compiled 1 kernel in" in stream.getvalue().splitlines()[-1]
+
+
 STALE_PROBE = """
 import json
 import numpy as np

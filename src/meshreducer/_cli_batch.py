@@ -93,14 +93,21 @@ class _Lines:
             click.echo(line, err=err)
 
 
+def _count(n: int, thing: str) -> str:
+    return f"{n:,} {thing}" + ("" if n == 1 else "s")
+
+
 def _made_line(outcome) -> str:
     record = outcome.record
     levels = record.get("levels", [])
     lods = ", ".join(f"{lv['triangles']:,}" for lv in levels) or "no LOD (none would be 1.5x smaller)"
     line = f"made {outcome.model.id} ({outcome.reason}): {record.get('triangles', 0):,} -> {lods} triangles"
-    if any("source_threshold" in lv for lv in levels):
+    if any(o.get("format") == "qc" for o in record.get("outputs", [])):  # (not for GoldSrc, glTF, OBJ)
         line += "; $lod " + ", ".join(f"{lv['source_threshold']:.4g}" for lv in levels)
-    return line + f", {record.get('seconds') or 0:.2f} s"
+    line += f", {record.get('seconds') or 0:.2f} s"
+    from .simplify.api import seams_said
+
+    return "\n".join([line, *(f"  LOD{lv['level']}: {said}" for lv in levels if (said := seams_said(lv)))])
 
 
 def _print_plan(plan, jobs) -> None:
@@ -133,7 +140,7 @@ def _print_plan(plan, jobs) -> None:
     for a in plan.unattached:
         click.echo(f"animation of no model (its bones match none in its folder, no .qc names it): {a}")
     click.echo(
-        f"{len(jobs)} models: {counts['make']} to make, {counts['skip'] + counts['thumbnail']} unchanged "
+        f"{_count(len(jobs), 'model')}: {counts['make']} to make, {counts['skip'] + counts['thumbnail']} unchanged "
         f"-> {plan.out}"
     )
 
@@ -338,9 +345,8 @@ def _summary(result, plan, keep_going: bool, verbose: bool) -> None:
     parts = [f"{made} made", f"{skipped} unchanged", f"{failed} failed"]
     if left:
         parts.append(f"{left} not started (stopped at the first failure; --keep-going goes on)")
-    line = (
-        f"{len(plan.models)} models: {', '.join(parts)}; {result.files_written} files written into {plan.out}"
-    )
+    files = result.files_written
+    line = f"{_count(len(plan.models), 'model')}: {', '.join(parts)}; {_count(files, 'file')} written into {plan.out}"
     line += f" ({result.seconds:.1f} s)"
     if result.report is not None:
         line += f"; report: {result.report}"

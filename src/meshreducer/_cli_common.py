@@ -207,20 +207,3 @@ set_placement_option = click.option(
     "least (quadric), or that fitted to the input surface as a whole (optimal). auto: vertex for Source "
     "SMDs, whose studiomdl matches LOD vertices to LOD0's, else optimal.",
 )
-
-
-def seams_said(facts: dict) -> str:
-    """What a summary says of the uv seams and material borders where the engine let them move (a
-    texture may then slide along them), from `simplify_with_info`'s facts; "" where they held."""
-    blocked = facts.get("seams_relaxed_at")
-    if facts.get("seams_free_from_start"):
-        why = f"held, they stop the reduction at {blocked:,} triangles" if blocked else "nearer the input so"
-        said = f"uv seams free from the start ({why})"
-    elif blocked is not None:
-        said = f"uv seams held down to {blocked:,} triangles, then moved"
-    else:
-        return ""
-    borders = [t for level, t in facts.get("relaxed", []) if level >= 3]
-    if borders:
-        said += f", material borders from {borders[0]:,} triangles on"
-    return said + ": the texture may slide along them"

@@ -15,7 +15,6 @@ from ._cli_common import (
     no_triangles,
     percent,
     refuse_overwriting,
-    seams_said,
     set_placement_option,
 )
 from ._console import Progress
@@ -129,6 +128,7 @@ def lod(
     its error would pass the limit; at most 7 LODs below LOD0.
     """
     from .lod import LodSet, lod_chain, placement_for, set_files, write_set
+    from .simplify.api import seams_said
 
     if levels is not None and ratios is not None:
         raise click.UsageError("give --levels or --ratios, not both")

@@ -114,7 +114,8 @@ class KernelNotice(logging.Handler):
             self._ticker.cancel()
         if bar is not None:
             bar.close()
-        self._say(f"{NOTICE}compiled {self.compiled} kernels in {time.perf_counter() - self.started:.0f} s")
+        kernels = "kernel" if self.compiled == 1 else "kernels"
+        self._say(f"{NOTICE}compiled {self.compiled} {kernels} in {time.perf_counter() - self.started:.0f} s")
         self.started = None
         self.compiled = 0
 

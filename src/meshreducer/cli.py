@@ -35,7 +35,6 @@ from ._cli_common import (
     pick_animation,
     refuse_overwriting,
     save_model,
-    seams_said,
     set_fps,
 )
 from ._console import Progress
@@ -282,7 +281,7 @@ def reduce(
     Give --ratio, --triangles or --max-error (this one also with one of the others, as a limit).
     With animations the quadric method weighs their poses, so the LOD holds up in motion.
     """
-    from .simplify.api import simplify_with_info
+    from .simplify.api import seams_said, simplify_with_info
 
     if ratio is None and triangles is None and max_error is None:
         raise click.UsageError("give --ratio, --triangles or --max-error")

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ._atomic import atomic_write
+from .simplify.api import seams_said
 
 if TYPE_CHECKING:
     from .batch import BatchResult, Outcome, Plan
@@ -83,9 +84,7 @@ def _distance(relative: float | None, units: float | None) -> str:
 def _set_table(record: dict) -> str:
     """A LOD set's table: its levels' figures and switch thresholds (`lod.Lod.facts`)."""
     levels = record.get("levels", [])
-    files: dict[int | None, list[str]] = {}
-    for o in record.get("outputs", []):
-        files.setdefault(o.get("level"), []).append(o["path"])
+    files = _level_files(record)
     measured = html.escape(record.get("measured") or "posed")
     head = [
         "LOD",
@@ -119,9 +118,31 @@ def _set_table(record: dict) -> str:
     table = "<table>" + "".join(rows) + "</table>"
     if not levels:
         table += "<div>no LOD: the first level would not be 1.5x smaller (or passed the max error)</div>"
-    for qc in files.get(None, []):
-        table += f'<div>QC fragment: <span class="files">{html.escape(qc)}</span></div>'
-    return table
+    return table + _notes(record)
+
+
+def _level_files(record: dict) -> dict[int, list[str]]:
+    files: dict[int, list[str]] = {}
+    for o in record.get("outputs", []):
+        if o.get("level") is not None:
+            files.setdefault(o["level"], []).append(o["path"])
+    return files
+
+
+def _notes(record: dict) -> str:
+    """Below a model's table: the files beside its levels (the QC fragment, the animations a glTF held,
+    as SMDs), and a line for each level whose uv seams had to move, in `reduce`'s and `lod`'s words."""
+    notes = [
+        f'{"QC fragment" if o.get("format") == "qc" else "animation"}: <span class="files">{html.escape(o["path"])}</span>'
+        for o in record.get("outputs", [])
+        if o.get("level") is None
+    ]
+    notes += [
+        f"LOD{lv['level']}: {html.escape(said)}"
+        for lv in record.get("levels", [])
+        if (said := seams_said(lv))
+    ]
+    return "".join(f"<div>{n}</div>" for n in notes)
 
 
 def _table(record: dict) -> str:
@@ -129,9 +150,7 @@ def _table(record: dict) -> str:
         return _set_table(record)
     levels = record.get("levels", [])
     measured = any("hausdorff" in lv for lv in levels)
-    files: dict[int, list[str]] = {}
-    for o in record.get("outputs", []):
-        files.setdefault(o["level"], []).append(o["path"])
+    files = _level_files(record)
     head = ["LOD", "target", "triangles", "kept", "vertices", "error (estimate)"]
     if measured:
         head += ["Hausdorff", "RMS"]
@@ -157,7 +176,7 @@ def _table(record: dict) -> str:
         row = "".join(f"<td>{html.escape(c)}</td>" for c in cells)
         names = ", ".join(html.escape(p) for p in files.get(lv["level"], []))
         rows.append(f'<tr>{row}<td class="files">{names}</td></tr>')
-    return "<table>" + "".join(rows) + "</table>"
+    return "<table>" + "".join(rows) + "</table>" + _notes(record)
 
 
 def _section(out: Path, outcome: Outcome, index: int) -> str:
