@@ -29,8 +29,11 @@ LEAF_SIZE = 4  # triangles per leaf of the hierarchy
 # side, 2 cores): the goblin against its 25% LOD posed at 16 frames 2,039 -> 1,211 ms, the bunny
 # against its 10% LOD (surface_distance, 200,000 samples) 560 -> 317 ms; the figures are the same to
 # the bit. Searching the points in Morton order as well saved 11% on one thread and nothing on two
-# (the sort costs what the caches gain)
-THREAD_MIN = 20_000
+# (the sort costs what the caches gain). Halving pays from a few hundred points on: the dwarf's surface
+# (1,896 triangles), best of 30, one thread against two: 500 points 0.46 / 0.38 ms, 1,000 1.05 / 0.72,
+# 4,000 5.1 / 2.7, 16,000 17.2 / 10.6 (2026-12-18); the engine's choice between its two runs measures
+# about 2 points per triangle
+THREAD_MIN = 1_000
 
 
 @jit
