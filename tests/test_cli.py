@@ -221,6 +221,13 @@ def test_reduce_says_where_the_uv_seams_moved(corpus, tmp_path):
     assert code == 0, err
     assert re.search(r"^LOD2: uv seams free from the start \(held, they stop the reduction at", table, re.M)
     assert "LOD1:" not in table, table
+    # lods.json says it too, for a pipeline to read
+    levels = json.loads((tmp_path / "set" / "lods.json").read_text())["levels"]
+    assert [(lv["seams_free_from_start"], lv["seams_relaxed_at"] is None) for lv in levels[1:]] == [
+        (False, True),
+        (True, False),
+    ]
+    assert "seams_free_from_start" not in levels[0], "LOD0 is the input"
 
 
 def test_obj_to_smd_names_materials_after_their_textures(tmp_path):

@@ -359,7 +359,7 @@ def _target(fmt: str, settings: Settings, model) -> str:
 
 def _reductions(model, settings: Settings, poses, options: dict) -> tuple[dict, list[dict]]:
     """Plain reductions: each level made from the model as ``meshreducer reduce`` makes it."""
-    from .simplify.api import simplify_with_info
+    from .simplify.api import seam_facts, simplify_with_info
 
     if settings.method == "quadric":
         options = {**options, "poses": poses}
@@ -377,7 +377,7 @@ def _reductions(model, settings: Settings, poses, options: dict) -> tuple[dict, 
             "error": _finite_or_none(info.get("error")),
             "reason": str(info.get("reason", "")),
             "seconds": round(float(info.get("seconds", 0.0)), 4),
-            **_seam_facts(info),
+            **seam_facts(info),
         }
         if settings.measure:
             from .metrics import surface_distance
@@ -407,22 +407,7 @@ def _chain_figures(lod) -> dict:
     figures = {k: _finite_or_none(v) if isinstance(v, float) else v for k, v in lod.facts().items()}
     figures["error"] = _finite_or_none(lod.info.get("error"))  # the method's own estimate
     figures["reason"] = str(lod.info.get("reason", ""))
-    figures.update(_seam_facts(lod.info))
     return figures
-
-
-def _seam_facts(info: dict) -> dict:
-    """Where the engine let the uv seams and material borders move (`simplify_with_info`'s keys, which
-    `seams_said` reads back from the record): none for a method without seam rules."""
-    if "seams_free_from_start" not in info:
-        return {}
-    relaxed = [[int(level), int(t)] for level, t in info.get("relaxed", [])]
-    at = info.get("seams_relaxed_at")
-    return {
-        "seams_relaxed_at": None if at is None else int(at),
-        "seams_free_from_start": bool(info["seams_free_from_start"]),
-        "relaxed": relaxed,
-    }
 
 
 def _write_qc(chain: list, files: dict[int, Path], source: Path, path: Path, animations=()) -> None:

@@ -98,6 +98,9 @@ def _count(n: int, thing: str) -> str:
 
 
 def _made_line(outcome) -> str:
+    """A made model's line (-v), and below it a line for each level whose uv seams had to move."""
+    from .simplify.api import seams_said
+
     record = outcome.record
     levels = record.get("levels", [])
     lods = ", ".join(f"{lv['triangles']:,}" for lv in levels) or "no LOD (none would be 1.5x smaller)"
@@ -105,8 +108,6 @@ def _made_line(outcome) -> str:
     if any(o.get("format") == "qc" for o in record.get("outputs", [])):  # (not for GoldSrc, glTF, OBJ)
         line += "; $lod " + ", ".join(f"{lv['source_threshold']:.4g}" for lv in levels)
     line += f", {record.get('seconds') or 0:.2f} s"
-    from .simplify.api import seams_said
-
     return "\n".join([line, *(f"  LOD{lv['level']}: {said}" for lv in levels if (said := seams_said(lv)))])
 
 

@@ -30,6 +30,7 @@ from pathlib import Path
 from ._atomic import atomic_write
 from .errors import Cancelled, SimplifyError
 from .model import Animation, Model
+from .simplify.api import seam_facts
 
 log = logging.getLogger(__name__)
 
@@ -84,6 +85,7 @@ class Lod:
             "source_threshold": self.threshold,
             "screen_fraction": self.screen_fraction,
             "seconds": round(self.seconds, 4),
+            **seam_facts(self.info),  # where its uv seams had to move (LOD0 and shortest-edge: none)
         }
 
 

@@ -191,3 +191,17 @@ def seams_said(facts: dict) -> str:
     if borders:
         said += f", material borders from {borders[0]:,} triangles on"
     return said + ": the texture may slide along them"
+
+
+def seam_facts(info: dict) -> dict:
+    """The keys of `simplify_with_info`'s facts that say where the uv seams and material borders moved,
+    as JSON takes them (what `seams_said` reads back from a saved record): none for a method without
+    seam rules."""
+    if "seams_free_from_start" not in info:
+        return {}
+    at = info.get("seams_relaxed_at")
+    return {
+        "seams_relaxed_at": None if at is None else int(at),
+        "seams_free_from_start": bool(info["seams_free_from_start"]),
+        "relaxed": [[int(level), int(t)] for level, t in info.get("relaxed", [])],
+    }
