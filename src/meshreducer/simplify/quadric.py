@@ -129,13 +129,20 @@ STRATEGIES = ("passes", "heap")
 PASS_BOUND = 1.5
 PASS_FRACTION = 0.4
 PASS_MIN = 1000
-PARALLEL_MIN = 50_000  # vertices; below, ranking in one thread
+PARALLEL_MIN = 5_000  # vertices; below, everything in one thread (the second would cost more than it saves)
 # collapsing in two threads while this many triangles are left and at least PARALLEL_GOAL of them still to go
 # (the last ones in one thread, to meet the target exactly): a thread leaves the collapses whose
 # neighbourhood crosses into the other's span for a later pass, a band that widens as the mesh gets coarse
-# (a sphere taken to 5% in two threads throughout came out 4% fatter)
-PARALLEL_LIVE = 100_000
-PARALLEL_GOAL = 20_000
+# (a sphere taken to 5% in two threads throughout came out 4% fatter). Down to 20,000 rather than 100,000
+# (and from 5,000 vertices rather than 50,000): in-process, best of 6, side by side on a quiet 2-core
+# machine, the bunny to 50/25/10% 130/106/109 -> 114/94/87 ms, public models to 10% (alecjacobson's
+# common-3d-test-models) horse 219 -> 172, nefertiti 222 -> 189, beetle-alt 113 -> 99, rocker-arm 46 -> 42,
+# ogre 251 -> 232 ms; the 900k mesh to 2% the same. Over those models and the beast at 50/25/10%
+# (21 results) the Hausdorff distance moved by x0.81-1.18 each way (one worst point) and x1.005 in
+# the geometric mean, the RMS distance by x0.99-1.01 (x1.001): metrics.surface_distance, 200,000 samples,
+# 2026-12-18. A busy second core makes it slower instead (x1.07-1.15 then), as for the large meshes before
+PARALLEL_LIVE = 20_000
+PARALLEL_GOAL = 5_000
 HEAP_ROUNDS = 50  # heap: full re-rankings without reaching the target before it gives up (or relaxes)
 # spike tips (quadrics.pin_spike_tips): the vertices whose faces' area-weighted normals sum to at most TIP_SPREAD
 # of their area get a quadric of the distance to themselves, TIP_PIN x their area. Measured at 50/25/10%
