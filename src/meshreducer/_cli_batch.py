@@ -23,7 +23,7 @@ from ._cli_lod import (
     poses_option,
     ratios_option,
 )
-from ._console import Progress
+from ._console import Progress, count
 
 EXIT_FAILED = 1  # a model failed (its line says why)
 
@@ -93,10 +93,6 @@ class _Lines:
             click.echo(line, err=err)
 
 
-def _count(n: int, thing: str) -> str:
-    return f"{n:,} {thing}" + ("" if n == 1 else "s")
-
-
 def _made_line(outcome) -> str:
     """A made model's line (-v), and below it a line for each level whose uv seams had to move."""
     from .simplify.api import seams_said
@@ -141,7 +137,7 @@ def _print_plan(plan, jobs) -> None:
     for a in plan.unattached:
         click.echo(f"animation of no model (its bones match none in its folder, no .qc names it): {a}")
     click.echo(
-        f"{_count(len(jobs), 'model')}: {counts['make']} to make, {counts['skip'] + counts['thumbnail']} unchanged "
+        f"{count(len(jobs), 'model')}: {counts['make']} to make, {counts['skip'] + counts['thumbnail']} unchanged "
         f"-> {plan.out}"
     )
 
@@ -347,12 +343,12 @@ def _summary(result, plan, keep_going: bool, verbose: bool) -> None:
     if left:
         parts.append(f"{left} not started (stopped at the first failure; --keep-going goes on)")
     files = result.files_written
-    line = f"{_count(len(plan.models), 'model')}: {', '.join(parts)}; {_count(files, 'file')} written into {plan.out}"
+    line = f"{count(len(plan.models), 'model')}: {', '.join(parts)}; {count(files, 'file')} written into {plan.out}"
     line += f" ({result.seconds:.1f} s)"
     if result.report is not None:
         line += f"; report: {result.report}"
     warned = [o for o in result.outcomes if o.status == "made" and o.record.get("warnings")]
     if warned and not verbose:
-        count = sum(len(o.record["warnings"]) for o in warned)
-        line += f"\n{count} warnings in {len(warned)} models (in {Path(plan.out) / 'manifest.jsonl'}; -v prints them)"
+        warnings = sum(len(o.record["warnings"]) for o in warned)
+        line += f"\n{count(warnings, 'warning')} in {count(len(warned), 'model')} (in {Path(plan.out) / 'manifest.jsonl'}; -v prints them)"
     click.echo(line)

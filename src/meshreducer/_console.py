@@ -52,6 +52,11 @@ class Progress:
 NOTICE = "meshreducer: first run: "  # every line of the kernel notice starts so (scripts can filter it)
 
 
+def count(n: int, thing: str) -> str:
+    """'1 model', '2 models': a count and its thing, in the plural where it is not one."""
+    return f"{n:,} {thing}" + ("" if n == 1 else "s")
+
+
 class KernelNotice(logging.Handler):
     """Says once on stderr that a first run is compiling kernels, and how far it has got.
 
@@ -114,8 +119,9 @@ class KernelNotice(logging.Handler):
             self._ticker.cancel()
         if bar is not None:
             bar.close()
-        kernels = "kernel" if self.compiled == 1 else "kernels"
-        self._say(f"{NOTICE}compiled {self.compiled} {kernels} in {time.perf_counter() - self.started:.0f} s")
+        self._say(
+            f"{NOTICE}compiled {count(self.compiled, 'kernel')} in {time.perf_counter() - self.started:.0f} s"
+        )
         self.started = None
         self.compiled = 0
 

@@ -30,7 +30,7 @@ from pathlib import Path
 from ._atomic import atomic_write
 from .errors import Cancelled, SimplifyError
 from .model import Animation, Model
-from .simplify.api import seam_facts
+from .simplify.api import seam_facts, simplify_with_info
 
 log = logging.getLogger(__name__)
 
@@ -132,7 +132,6 @@ def lod_chain(
     them. Setting `cancel` raises `Cancelled`.
     """
     from .metrics import PosedReference
-    from .simplify.api import simplify_with_info
 
     if ratios is not None and levels is not None:
         raise SimplifyError("give levels or ratios, not both")
